@@ -1,0 +1,37 @@
+//! The command line: clap derive types only. Each subcommand's arguments live in its
+//! `commands/<name>.rs` module.
+
+use crate::commands;
+use clap::{Parser, Subcommand};
+
+const EXAMPLES: &str = "\
+Examples:
+  canekf estimate sample_logs/dry-asphalt.log -o track.csv
+  canekf simulate --surface snow -o run.log --truth truth.csv
+  canekf estimate run.log --surface snow --vehicle my-car.toml";
+
+#[derive(Parser, Debug)]
+#[command(name = "canekf", version, about = "Estimate wheel slip, tyre-road friction, vehicle speed and mass from CAN logs", after_help = EXAMPLES)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Simulate a closed-loop braking run and write it as a CAN log plus ground truth.
+    Simulate(commands::simulate::Args),
+    /// Decode a CAN log with a DBC and estimate slip, friction, speed and mass.
+    Estimate(Box<commands::estimate::Args>),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn cli_is_well_formed() {
+        Cli::command().debug_assert();
+    }
+}

@@ -1,0 +1,15 @@
+//! One module per subcommand: each turns its arguments into a checked configuration and runs it.
+
+pub mod estimate;
+pub mod simulate;
+
+use crate::cli::{Cli, Command};
+use crate::error::Result;
+
+/// Run the parsed command line.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Simulate(a) => simulate::run(&a),
+        Command::Estimate(a) => estimate::run(&a),
+    }
+}

@@ -1,0 +1,9 @@
+//! `canekf simulate`. PLACEHOLDER.
+use crate::error::Result;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {}
+
+pub fn run(_a: &Args) -> Result<()> {
+    Ok(())
+}

@@ -1,0 +1,17 @@
+//! canekf: CAN log → DBC decode → extended Kalman filter → wheel slip, friction, speed, mass.
+//!
+//! One pipeline: source (log file or socket) → [`frame::Record`]s → [`dbc`] decoder →
+//! measurements → [`ekf`] estimator → track → sinks. See docs/ARCHITECTURE.md.
+
+pub mod cli;
+pub mod commands;
+pub mod dbc;
+pub mod ekf;
+pub mod error;
+pub mod frame;
+pub mod logfmt;
+pub mod sim;
+pub mod surface;
+pub mod vehicle;
+
+pub use error::{Error, Result};
