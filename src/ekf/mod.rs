@@ -1,6 +1,10 @@
 //! Estimators behind one trait. The pipeline feeds [`Measurement`]s in time order; every
 //! wheel-speed measurement yields one [`Estimate`] row of the track.
 
+pub mod core;
+pub mod paper;
+pub mod quarter;
+
 use crate::surface::Surface;
 
 /// What a measurement is. All values in SI units (rad/s, N·m, m/s, m/s²).
@@ -55,4 +59,45 @@ pub trait Estimator {
     fn step(&mut self, m: &Measurement) -> Option<Estimate>;
     /// Short name for summaries (`paper`, `bank`).
     fn name(&self) -> &'static str;
+    /// What the filter concluded so far (final mass ± σ, health, counters).
+    fn summary(&self) -> Summary {
+        Summary::default()
+    }
+}
+
+/// The filter's conclusion at the end of a run (or so far).
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct Summary {
+    /// Last estimate of the quarter mass and its standard deviation (kg).
+    pub mass: f64,
+    pub mass_sd: f64,
+    /// Most probable road class and the class probabilities in [`Surface::ALL`] order.
+    pub surface: Option<Surface>,
+    pub p_surface: [f64; 4],
+    /// Whether the last estimate passed the consistency monitor.
+    pub healthy: bool,
+    /// Fraction of wheel-speed updates flagged unhealthy.
+    pub unhealthy_fraction: f64,
+    /// Mean NIS of the wheel-speed updates over the whole run.
+    pub nis_mean: f64,
+    /// Wheel-speed updates seen, and measurements rejected (gate, S ≤ 0, non-finite input).
+    pub wheel_updates: usize,
+    pub rejected: usize,
+    /// Braking events (filled by filters that segment the log).
+    pub events: Vec<BrakeEvent>,
+}
+
+/// One braking event of a long log.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BrakeEvent {
+    pub start: f64,
+    pub end: f64,
+    pub v_start: f64,
+    pub v_end: f64,
+    pub surface: Surface,
+    pub p_surface: f64,
+    pub peak_mu: f64,
+    pub mass: f64,
+    pub mass_sd: f64,
+    pub healthy: bool,
 }

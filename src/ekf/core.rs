@@ -1,0 +1,451 @@
+//! A small, model-agnostic extended Kalman filter core on fixed-size nalgebra matrices.
+//!
+//! * Prediction: the mean is integrated over adaptive substeps `h ≤ c/a`, where `a` is the
+//!   model's fastest rate ([`Model::stiffness`]); the default substep is classical RK4 with the
+//!   transition `F ≈ e^{A h}` to fourth order (the RK4 map of the linearised system). The
+//!   covariance is propagated substep by substep, `P ← F P Fᵀ + Q_d`, i.e. with the product of
+//!   the substep transitions; the whole-interval transition `Φ = Π F` is returned (for RTS).
+//! * Process noise: per substep, Van Loan's integral ∫₀ʰ e^{Aτ} Q_c e^{Aᵀτ} dτ by its series to
+//!   sixth order in h ([`discretize_q`]); with h ≤ 0.5/a this matches Van Loan's matrix
+//!   exponential to < 0.1% (tested), and is exact for the constant-velocity model.
+//! * Update: sequential scalar updates in Joseph form (valid for any gain, so gains with zeroed
+//!   rows, i.e. Schmidt/consider parameter gating, stay consistent), `S > 0` checked, an NIS gate
+//!   that rejects (and counts) outliers, symmetrisation and an eigenvalue floor in scaled
+//!   coordinates.
+//! * Nothing non-finite is ever accepted: a prediction or update that would produce NaN/Inf is
+//!   discarded and counted, and the previous state is kept.
+
+use super::MeasKind;
+use nalgebra::{SMatrix, SVector};
+
+pub type Vector<const N: usize> = SVector<f64, N>;
+pub type Matrix<const N: usize> = SMatrix<f64, N, N>;
+pub type Row<const N: usize> = nalgebra::SMatrix<f64, 1, N>;
+
+/// A continuous-time model ẋ = f(x, u) + w, E[w wᵀ] = Q_c δ(t).
+pub trait Model<const N: usize> {
+    /// The (zero-order held) input.
+    type Input: Copy;
+
+    /// ẋ = f(x, u).
+    fn f(&self, x: &Vector<N>, u: &Self::Input) -> Vector<N>;
+    /// A = ∂f/∂x at (x, u).
+    fn jacobian(&self, x: &Vector<N>, u: &Self::Input) -> Matrix<N>;
+    /// Continuous process-noise spectral density Q_c at x.
+    fn q_c(&self, x: &Vector<N>) -> Matrix<N>;
+    /// The fastest rate of the linearised dynamics at (x, u), in 1/s (0 for non-stiff models).
+    fn stiffness(&self, _x: &Vector<N>, _u: &Self::Input) -> f64 {
+        0.0
+    }
+    /// Predicted measurement h(x) and its row H = ∂h/∂x for one measurement kind, or `None`
+    /// when the model does not use that kind.
+    fn observe(&self, _x: &Vector<N>, _kind: MeasKind) -> Option<(f64, Row<N>)> {
+        None
+    }
+    /// Keep the state inside its physical domain (e.g. ω ≥ 0). Called after every substep.
+    fn constrain(&self, _x: &mut Vector<N>) {}
+    /// Typical magnitude of each state, used to scale P for the eigenvalue floor.
+    fn scales(&self) -> Vector<N> {
+        Vector::<N>::repeat(1.0)
+    }
+    /// One substep of length h: the new mean and the substep transition matrix F.
+    /// The default is RK4 on `f` with F = I + Ah + (Ah)²/2 + (Ah)³/6 + (Ah)⁴/24.
+    fn substep(&self, x: &Vector<N>, u: &Self::Input, h: f64) -> (Vector<N>, Matrix<N>) {
+        let k1 = self.f(x, u);
+        let mut x2 = x + k1 * (h / 2.0);
+        self.constrain(&mut x2);
+        let k2 = self.f(&x2, u);
+        let mut x3 = x + k2 * (h / 2.0);
+        self.constrain(&mut x3);
+        let k3 = self.f(&x3, u);
+        let mut x4 = x + k3 * h;
+        self.constrain(&mut x4);
+        let k4 = self.f(&x4, u);
+        let mut xn = x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+        self.constrain(&mut xn);
+        let a = self.jacobian(x, u);
+        (xn, taylor_expm4(&a, h))
+    }
+}
+
+/// I + Ah + (Ah)²/2 + (Ah)³/6 + (Ah)⁴/24.
+pub fn taylor_expm4<const N: usize>(a: &Matrix<N>, h: f64) -> Matrix<N> {
+    let ah = a * h;
+    let ah2 = ah * ah;
+    let ah3 = ah2 * ah;
+    let ah4 = ah3 * ah;
+    Matrix::<N>::identity() + ah + ah2 / 2.0 + ah3 / 6.0 + ah4 / 24.0
+}
+
+/// Discrete process noise over a substep h: Van Loan's integral ∫₀ʰ e^{Aτ} Q_c e^{Aᵀτ} dτ as
+/// its series Σₖ hᵏ⁺¹/(k+1)! Lᵏ(Q_c), L(X) = AX + XAᵀ, to k = 5. Relative error ≤ 5e-4 for
+/// h·‖A‖ ≤ 0.5 (the substep bound), exact for nilpotent A of index ≤ 3.
+pub fn discretize_q<const N: usize>(a: &Matrix<N>, qc: &Matrix<N>, h: f64) -> Matrix<N> {
+    let mut term = *qc;
+    let mut coef = h;
+    let mut q = term * coef;
+    for k in 1..=5 {
+        term = a * term + term * a.transpose();
+        coef *= h / (k as f64 + 1.0);
+        q += term * coef;
+    }
+    symmetrize(&q)
+}
+
+/// ½(P + Pᵀ).
+pub fn symmetrize<const N: usize>(p: &Matrix<N>) -> Matrix<N> {
+    (p + p.transpose()) * 0.5
+}
+
+/// Joseph-form covariance update for a scalar measurement with gain k:
+/// P⁺ = (I − k H) P (I − k H)ᵀ + k R kᵀ. Valid for any k.
+pub fn joseph_update<const N: usize>(
+    p: &Matrix<N>,
+    h: &Row<N>,
+    r: f64,
+    k: &Vector<N>,
+) -> Matrix<N> {
+    let ikh = Matrix::<N>::identity() - k * h;
+    ikh * p * ikh.transpose() + k * k.transpose() * r
+}
+
+/// Short-form covariance update P⁺ = (I − k H) P; correct only for the optimal gain.
+pub fn short_update<const N: usize>(p: &Matrix<N>, h: &Row<N>, k: &Vector<N>) -> Matrix<N> {
+    (Matrix::<N>::identity() - k * h) * p
+}
+
+/// Filter tuning that is independent of the model.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CoreConfig {
+    /// Substep length bound h ≤ `stiff_factor / a`.
+    pub stiff_factor: f64,
+    /// Longest substep (s) regardless of stiffness.
+    pub max_substep: f64,
+    /// Most substeps per prediction interval (the last ones are stretched to fit).
+    pub max_substeps: usize,
+    /// NIS above this rejects a measurement (counted in [`Ekf::rejected`]).
+    pub nis_gate: f64,
+    /// After this many consecutive rejections the next measurement is accepted anyway (so a
+    /// filter that has lost track can recover instead of rejecting everything forever).
+    pub max_consecutive_rejects: usize,
+    /// Eigenvalue floor of the scaled covariance D⁻¹PD⁻¹.
+    pub eig_floor: f64,
+}
+
+impl Default for CoreConfig {
+    fn default() -> Self {
+        CoreConfig {
+            stiff_factor: 0.5,
+            max_substep: 2e-3,
+            max_substeps: 400,
+            nis_gate: 50.0,
+            max_consecutive_rejects: 5,
+            eig_floor: 1e-14,
+        }
+    }
+}
+
+/// Result of one scalar measurement update.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UpdateOutcome {
+    /// Innovation ν = z − h(x⁻).
+    pub innovation: f64,
+    /// Innovation variance S = H P Hᵀ + R.
+    pub s: f64,
+    /// ν²/S.
+    pub nis: f64,
+    /// Whether the state was updated.
+    pub accepted: bool,
+}
+
+/// The filter state: mean, covariance and counters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ekf<const N: usize> {
+    pub x: Vector<N>,
+    pub p: Matrix<N>,
+    pub cfg: CoreConfig,
+    /// Measurements rejected by the NIS gate or because S ≤ 0 / a non-finite result.
+    pub rejected: usize,
+    /// Predictions discarded because they produced a non-finite value.
+    pub bad_predictions: usize,
+    /// Scalar updates accepted.
+    pub updates: usize,
+    consecutive_rejects: usize,
+}
+
+impl<const N: usize> Ekf<N> {
+    pub fn new(x: Vector<N>, p: Matrix<N>, cfg: CoreConfig) -> Self {
+        Ekf {
+            x,
+            p,
+            cfg,
+            rejected: 0,
+            bad_predictions: 0,
+            updates: 0,
+            consecutive_rejects: 0,
+        }
+    }
+
+    /// Propagate mean and covariance over `dt` with input `u` held constant. Returns the
+    /// interval transition Φ (identity if dt ≤ 0 or the prediction had to be discarded).
+    pub fn predict<M: Model<N>>(&mut self, model: &M, u: &M::Input, dt: f64) -> Matrix<N> {
+        let mut phi = Matrix::<N>::identity();
+        if dt.is_nan() || dt <= 0.0 {
+            return phi;
+        }
+        let mut x = self.x;
+        let mut p = self.p;
+        let mut remaining = dt;
+        let h_min = dt / self.cfg.max_substeps as f64;
+        let mut n = 0usize;
+        while remaining > 1e-15 {
+            let a = model.stiffness(&x, u).abs();
+            let mut h = self.cfg.max_substep;
+            if a > 0.0 && a.is_finite() {
+                h = h.min(self.cfg.stiff_factor / a);
+            }
+            h = h.max(h_min).min(remaining);
+            n += 1;
+            if n >= self.cfg.max_substeps {
+                h = remaining;
+            }
+            let a_mat = model.jacobian(&x, u);
+            let qd = discretize_q(&a_mat, &model.q_c(&x), h);
+            let (xn, f) = model.substep(&x, u, h);
+            x = xn;
+            p = symmetrize(&(f * p * f.transpose() + qd));
+            phi = f * phi;
+            remaining -= h;
+        }
+        if x.iter().all(|v| v.is_finite()) && p.iter().all(|v| v.is_finite()) {
+            self.x = x;
+            self.p = floor_eigen(&p, &model.scales(), self.cfg.eig_floor);
+            phi
+        } else {
+            self.bad_predictions += 1;
+            Matrix::<N>::identity()
+        }
+    }
+
+    /// Sequential scalar update with measurement z, prediction `zhat = h(x⁻)`, row H, variance
+    /// R. `gain_mask[i] = 0` zeroes row i of the gain (Schmidt/consider update: the state is not
+    /// corrected but its correlations stay consistent thanks to the Joseph form).
+    pub fn update_scalar<M: Model<N>>(
+        &mut self,
+        model: &M,
+        z: f64,
+        zhat: f64,
+        h: &Row<N>,
+        r: f64,
+        gain_mask: &Vector<N>,
+    ) -> UpdateOutcome {
+        let nu = z - zhat;
+        let ph = self.p * h.transpose();
+        let s = (h * ph)[(0, 0)] + r;
+        let nis = if s > 0.0 { nu * nu / s } else { f64::INFINITY };
+        let mut out = UpdateOutcome {
+            innovation: nu,
+            s,
+            nis,
+            accepted: false,
+        };
+        if !(s > 0.0 && s.is_finite() && nu.is_finite() && r > 0.0) {
+            self.rejected += 1;
+            return out;
+        }
+        if nis > self.cfg.nis_gate && self.consecutive_rejects < self.cfg.max_consecutive_rejects {
+            self.rejected += 1;
+            self.consecutive_rejects += 1;
+            return out;
+        }
+        let k = (ph / s).component_mul(gain_mask);
+        let mut x = self.x + k * nu;
+        model.constrain(&mut x);
+        let p = symmetrize(&joseph_update(&self.p, h, r, &k));
+        if x.iter().all(|v| v.is_finite()) && p.iter().all(|v| v.is_finite()) {
+            self.x = x;
+            self.p = floor_eigen(&p, &model.scales(), self.cfg.eig_floor);
+            self.updates += 1;
+            self.consecutive_rejects = 0;
+            out.accepted = true;
+        } else {
+            self.rejected += 1;
+        }
+        out
+    }
+}
+
+/// Eigenvalue floor in scaled coordinates: with D = diag(scales), raise every eigenvalue of
+/// D⁻¹PD⁻¹ below `floor` to `floor`, and map back. Also symmetrises.
+pub fn floor_eigen<const N: usize>(p: &Matrix<N>, scales: &Vector<N>, floor: f64) -> Matrix<N> {
+    let d = Matrix::<N>::from_diagonal(scales);
+    let dinv = Matrix::<N>::from_diagonal(&scales.map(|s| 1.0 / s));
+    let ps = symmetrize(&(dinv * p * dinv));
+    // Fast path: D⁻¹PD⁻¹ − floor·I positive definite.
+    if (ps - Matrix::<N>::identity() * floor).cholesky().is_some() {
+        return symmetrize(p);
+    }
+    let Some(eig) =
+        nalgebra::DMatrix::from_column_slice(N, N, ps.as_slice()).try_symmetric_eigen(1e-15, 1000)
+    else {
+        // No convergence (non-finite input): fall back to the floored diagonal.
+        let diag = p.diagonal().zip_map(scales, |v, s| {
+            if v.is_finite() {
+                v.max(floor * s * s)
+            } else {
+                floor * s * s
+            }
+        });
+        return Matrix::<N>::from_diagonal(&diag);
+    };
+    let lam = eig
+        .eigenvalues
+        .map(|l| if l.is_finite() { l.max(floor) } else { floor });
+    let v = &eig.eigenvectors;
+    let full = v * nalgebra::DMatrix::from_diagonal(&lam) * v.transpose();
+    let ps2 = Matrix::<N>::from_column_slice(full.as_slice());
+    symmetrize(&(d * ps2 * d))
+}
+
+/// Two-sided χ² quantile by the Wilson–Hilferty approximation (relative error < 1e-3 for
+/// k ≥ 10 at the 95–99% levels): χ²_p(k) ≈ k (1 − 2/(9k) + z_p √(2/(9k)))³.
+pub fn chi2_quantile(k: f64, z: f64) -> f64 {
+    let c = 2.0 / (9.0 * k);
+    let b = 1.0 - c + z * c.sqrt();
+    k * b.max(0.0).powi(3)
+}
+
+/// Band for the mean of n χ²(dof) samples at the two-sided level given by the normal
+/// quantile z (1.96 → 95%, 2.576 → 99%).
+pub fn chi2_mean_band(n: usize, dof: f64, z: f64) -> (f64, f64) {
+    let k = n as f64 * dof;
+    (
+        chi2_quantile(k, -z) / n as f64,
+        chi2_quantile(k, z) / n as f64,
+    )
+}
+
+/// A moving window of NIS values with its χ² consistency band.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NisMonitor {
+    buf: Vec<f64>,
+    next: usize,
+    sum: f64,
+    cap: usize,
+    z: f64,
+    /// Sum and count over the whole run.
+    pub total: f64,
+    pub count: usize,
+}
+
+impl NisMonitor {
+    /// Window of `cap` samples; two-sided level given by the normal quantile z.
+    pub fn new(cap: usize, z: f64) -> Self {
+        NisMonitor {
+            buf: Vec::with_capacity(cap),
+            next: 0,
+            sum: 0.0,
+            cap: cap.max(1),
+            z,
+            total: 0.0,
+            count: 0,
+        }
+    }
+
+    pub fn push(&mut self, nis: f64) {
+        let v = if nis.is_finite() { nis.min(1e6) } else { 1e6 };
+        self.total += v;
+        self.count += 1;
+        if self.buf.len() < self.cap {
+            self.buf.push(v);
+            self.sum += v;
+        } else {
+            self.sum += v - self.buf[self.next];
+            self.buf[self.next] = v;
+            self.next = (self.next + 1) % self.cap;
+            // Re-sum now and then to stop rounding drift.
+            if self.next == 0 {
+                self.sum = self.buf.iter().sum();
+            }
+        }
+    }
+
+    /// Mean NIS over the window.
+    pub fn mean(&self) -> f64 {
+        if self.buf.is_empty() {
+            1.0
+        } else {
+            self.sum / self.buf.len() as f64
+        }
+    }
+
+    /// Mean NIS over the whole run.
+    pub fn run_mean(&self) -> f64 {
+        if self.count == 0 {
+            1.0
+        } else {
+            self.total / self.count as f64
+        }
+    }
+
+    /// Whether the window mean lies inside its χ² band (true until 20 samples are in).
+    pub fn consistent(&self) -> bool {
+        let n = self.buf.len();
+        if n < 20 {
+            return true;
+        }
+        let (lo, hi) = chi2_mean_band(n, 1.0, self.z);
+        let m = self.mean();
+        m >= lo && m <= hi
+    }
+
+    pub fn reset(&mut self) {
+        self.buf.clear();
+        self.next = 0;
+        self.sum = 0.0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chi2_band_matches_scipy() {
+        // scipy.stats.chi2.ppf([0.025, 0.975], 100) / 100 = [0.7422, 1.2956] (notes §3.3).
+        let (lo, hi) = chi2_mean_band(100, 1.0, 1.959964);
+        assert!((lo - 0.742).abs() < 0.002, "{lo}");
+        assert!((hi - 1.296).abs() < 0.002, "{hi}");
+        // N = 1000: [0.914, 1.090].
+        let (lo, hi) = chi2_mean_band(1000, 1.0, 1.959964);
+        assert!((lo - 0.914).abs() < 0.001, "{lo}");
+        assert!((hi - 1.090).abs() < 0.001, "{hi}");
+    }
+
+    #[test]
+    fn eigen_floor_repairs_indefinite() {
+        let p = Matrix::<2>::new(1.0, 2.0, 2.0, 1.0); // eigenvalues 3, −1
+        let q = floor_eigen(&p, &Vector::<2>::repeat(1.0), 1e-9);
+        let e = q.symmetric_eigen().eigenvalues;
+        assert!(e.min() >= 1e-9 * 0.999, "{e}");
+        // A PD matrix is left alone.
+        let p = Matrix::<2>::new(2.0, 0.5, 0.5, 1.0);
+        assert_eq!(floor_eigen(&p, &Vector::<2>::repeat(1.0), 1e-9), p);
+    }
+
+    #[test]
+    fn nis_monitor_window() {
+        let mut m = NisMonitor::new(50, 1.96);
+        for _ in 0..200 {
+            m.push(1.0);
+        }
+        assert!((m.mean() - 1.0).abs() < 1e-12);
+        assert!(m.consistent());
+        for _ in 0..50 {
+            m.push(3.0);
+        }
+        assert!((m.mean() - 3.0).abs() < 1e-12);
+        assert!(!m.consistent());
+        assert!((m.run_mean() - 1.4).abs() < 1e-12);
+    }
+}
