@@ -2,10 +2,29 @@
 //! actuator with lag and delay, discrete 2-DOF PID slip controller, sensors with noise.
 //! It produces sensor samples and ground truth; `commands::simulate` turns the samples into
 //! CAN frames through the DBC encoder and the log writers.
-//! PLACEHOLDER: the simulator work fills this module in behind the same interface.
+//!
+//! The model, its discretisation and its departures from the paper are in docs/MODEL.md.
+//!
+//! Time runs from t = 0 (free rolling at `v0`). The integrator advances from event to event
+//! (sensor samples, controller samples, actuator switches, ramp kinks, the end) with equal RK4
+//! substeps of at most `dt`, so every event falls exactly on a step boundary.
 
+pub mod actuator;
+pub mod pid;
+pub mod plant;
+pub mod rng;
+pub mod sensors;
+
+use crate::error::{Error, Result};
 use crate::surface::Surface;
 use crate::vehicle::Vehicle;
+use actuator::{DelayLine, Ramp};
+use pid::Pid;
+use plant::{PlantParams, State};
+use sensors::SensorBank;
+
+/// Events closer than this (s) are treated as simultaneous.
+const TIME_TOL: f64 = 1e-9;
 
 /// How the brake is applied.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -56,7 +75,8 @@ pub struct SimConfig {
     /// Actuator first-order lag τ (s) and transport delay T (s).
     pub actuator_tau_s: f64,
     pub actuator_delay_s: f64,
-    /// PID gains (bar per unit slip, …), setpoint weights, derivative filter N, sample time.
+    /// PID gains (bar per m/s of slip velocity, …), setpoint weights, derivative filter N,
+    /// sample time.
     pub pid: PidGains,
     /// Integration step (s), ≤ 1e-4.
     pub dt: f64,
@@ -66,10 +86,17 @@ pub struct SimConfig {
     pub duration_s: f64,
     pub sensors: Vec<SensorSpec>,
     pub seed: u64,
+    /// Floor v_ε of the slip denominator max(v, ωr, v_ε) (m/s).
+    pub slip_eps: f64,
 }
 
 /// Discrete 2-DOF PID: u = Kp(b·r − y) + Ki∫(r − y) + Kd·D[c·r − y] with a filtered
 /// derivative (coefficient N), anti-windup, output limits 0..p_max.
+///
+/// The controlled variable is the slip velocity y = v − ωr (m/s) with setpoint r = λ*·v:
+/// the same as a slip controller whose gains are scheduled with v, which keeps the loop gain
+/// constant as the car slows (a fixed slip-unit gain grows like 1/v and oscillates at low
+/// speed). Gains are in bar per m/s (Kp), bar per m (Ki), bar·s per m/s (Kd).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PidGains {
     pub kp: f64,
@@ -79,6 +106,180 @@ pub struct PidGains {
     pub c: f64,
     pub n: f64,
     pub ts: f64,
+}
+
+impl Default for PidGains {
+    /// Gains tuned on the default vehicle and actuator for all four surfaces (see
+    /// docs/MODEL.md and `tests/sim_physics.rs::pid_holds_slip_on_every_surface`).
+    fn default() -> Self {
+        PidGains {
+            kp: 20.0,
+            ki: 400.0,
+            kd: 0.2,
+            b: 1.0,
+            c: 0.0,
+            n: 100.0,
+            ts: 0.01,
+        }
+    }
+}
+
+/// A sensible target slip for a surface: below the friction peak of the Burckhardt curve
+/// (dry 0.10, wet 0.08, cobblestone 0.20, snow 0.04).
+pub fn default_target_slip(surface: Surface) -> f64 {
+    match surface {
+        Surface::DryAsphalt => 0.10,
+        Surface::WetAsphalt => 0.08,
+        Surface::Cobblestone => 0.20,
+        Surface::Snow => 0.04,
+    }
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            surface: Surface::DryAsphalt,
+            friction_scale: 1.0,
+            mass_kg: Vehicle::default().mass_kg,
+            v0: 25.0,
+            brake_onset_s: 0.2,
+            brake: BrakeMode::Pid,
+            target_slip: default_target_slip(Surface::DryAsphalt),
+            ramp_bar_per_s: 100.0,
+            p_max_bar: 200.0,
+            actuator_tau_s: 0.010,
+            actuator_delay_s: 0.005,
+            pid: PidGains::default(),
+            dt: 1e-4,
+            v_stop: 1.0,
+            duration_s: 10.0,
+            sensors: SimConfig::default_sensors(),
+            seed: 0,
+            slip_eps: 0.1,
+        }
+    }
+}
+
+impl SimConfig {
+    /// The default scenario on `surface` with that surface's default target slip.
+    pub fn for_surface(surface: Surface) -> SimConfig {
+        SimConfig {
+            surface,
+            target_slip: default_target_slip(surface),
+            ..SimConfig::default()
+        }
+    }
+
+    /// Wheel speeds and brake pressure at 100 Hz with their default noise.
+    pub fn default_sensors() -> Vec<SensorSpec> {
+        vec![
+            SensorSpec::default_for(SensorKind::WheelSpeeds),
+            SensorSpec::default_for(SensorKind::Brake),
+        ]
+    }
+
+    /// All four sensors (adds v_ref and a_x) at 100 Hz with their default noise.
+    pub fn all_sensors() -> Vec<SensorSpec> {
+        vec![
+            SensorSpec::default_for(SensorKind::WheelSpeeds),
+            SensorSpec::default_for(SensorKind::Brake),
+            SensorSpec::default_for(SensorKind::VehicleSpeed),
+            SensorSpec::default_for(SensorKind::Accel),
+        ]
+    }
+
+    /// Check the settings; the message names the offending field.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        let positive = [
+            ("friction_scale", self.friction_scale),
+            ("mass_kg", self.mass_kg),
+            ("v0", self.v0),
+            ("p_max_bar", self.p_max_bar),
+            ("actuator_tau_s", self.actuator_tau_s),
+            ("dt", self.dt),
+            ("duration_s", self.duration_s),
+            ("slip_eps", self.slip_eps),
+            ("pid.ts", self.pid.ts),
+        ];
+        for (k, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{k} must be a positive number, got {v}"));
+            }
+        }
+        let non_negative = [
+            ("brake_onset_s", self.brake_onset_s),
+            ("actuator_delay_s", self.actuator_delay_s),
+            ("v_stop", self.v_stop),
+            ("pid.kp", self.pid.kp),
+            ("pid.ki", self.pid.ki),
+            ("pid.kd", self.pid.kd),
+            ("pid.b", self.pid.b),
+            ("pid.c", self.pid.c),
+        ];
+        for (k, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{k} must be a number ≥ 0, got {v}"));
+            }
+        }
+        if self.dt > 1e-4 * (1.0 + 1e-12) {
+            return Err(format!(
+                "dt must be ≤ 1e-4 s (RK4 on the stiff wheel mode), got {}",
+                self.dt
+            ));
+        }
+        if !(self.target_slip > 0.0 && self.target_slip < 1.0) {
+            return Err(format!(
+                "target_slip must be in (0, 1), got {}",
+                self.target_slip
+            ));
+        }
+        if self.pid.kd > 0.0 && !(self.pid.n.is_finite() && self.pid.n > 0.0) {
+            return Err(format!(
+                "pid.n must be a positive number when pid.kd > 0, got {}",
+                self.pid.n
+            ));
+        }
+        if self.brake == BrakeMode::Ramp
+            && !(self.ramp_bar_per_s.is_finite() && self.ramp_bar_per_s > 0.0)
+        {
+            return Err(format!(
+                "ramp_bar_per_s must be a positive number, got {}",
+                self.ramp_bar_per_s
+            ));
+        }
+        for (i, s) in self.sensors.iter().enumerate() {
+            if !(s.rate_hz.is_finite() && s.rate_hz > 0.0) {
+                return Err(format!(
+                    "sensor {:?}: rate_hz must be a positive number, got {}",
+                    s.kind, s.rate_hz
+                ));
+            }
+            if !(s.noise_sd.is_finite() && s.noise_sd >= 0.0) {
+                return Err(format!(
+                    "sensor {:?}: noise_sd must be a number ≥ 0, got {}",
+                    s.kind, s.noise_sd
+                ));
+            }
+            if self.sensors[..i].iter().any(|o| o.kind == s.kind) {
+                return Err(format!("sensor {:?} is listed twice", s.kind));
+            }
+        }
+        Ok(())
+    }
+
+    /// The plant parameters of this run on `vehicle`.
+    pub fn plant(&self, vehicle: &Vehicle) -> PlantParams {
+        PlantParams {
+            r: vehicle.wheel_radius_m,
+            j: vehicle.wheel_inertia_kg_m2,
+            m: self.mass_kg,
+            kb: vehicle.brake_gain_nm_per_bar,
+            tau: self.actuator_tau_s,
+            curve: self.surface.burckhardt(),
+            scale: self.friction_scale,
+            v_eps: self.slip_eps,
+        }
+    }
 }
 
 /// One sensor reading. `values` holds the wheel speeds FL, FR, RL, RR for
@@ -105,13 +306,245 @@ pub struct TruthRow {
     pub surface: Surface,
 }
 
+/// Why a run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StopReason {
+    /// v fell below `v_stop`.
+    Stopped,
+    /// `duration_s` was reached.
+    Duration,
+}
+
+/// What happened in a run, for checks and reports.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Summary {
+    pub stop: StopReason,
+    /// Time of the last integrated instant (s).
+    pub t_end: f64,
+    /// Plant state at `t_end` (its `impulse` is ∫T_b dt from t = 0, N·m·s).
+    pub end: State,
+    /// Initial wheel speed ω0 = v0/r (rad/s).
+    pub omega0: f64,
+    /// Time with the wheel locked (ω = 0 while v > 0), s.
+    pub locked_s: f64,
+    /// Number of samples emitted.
+    pub samples: u64,
+    /// Number of RK4 steps taken.
+    pub steps: u64,
+}
+
 /// Run the simulation, calling `on_sample` for every sensor reading (in time order) and
-/// `on_truth` at every wheel-speed sample instant.
+/// `on_truth` at every wheel-speed sample instant. Returns an input error naming the field
+/// when the settings are invalid.
 pub fn run(
     cfg: &SimConfig,
     vehicle: &Vehicle,
     on_sample: &mut dyn FnMut(&Sample),
     on_truth: &mut dyn FnMut(&TruthRow),
-) {
-    let _ = (cfg, vehicle, on_sample, on_truth);
+) -> Result<Summary> {
+    cfg.validate()
+        .map_err(|m| Error::input(format!("simulation settings: {m}")))?;
+    let plant = cfg.plant(vehicle);
+    let mut sim = Simulator::new(cfg, plant);
+    Ok(sim.run(on_sample, on_truth))
+}
+
+/// The brake command source.
+enum Command {
+    Pid {
+        pid: Pid,
+        next_k: u64,
+        line: DelayLine,
+    },
+    Ramp(Ramp),
+}
+
+struct Simulator<'a> {
+    cfg: &'a SimConfig,
+    plant: PlantParams,
+    x: State,
+    t: f64,
+    cmd: Command,
+    sensors: SensorBank,
+    locked_s: f64,
+    samples: u64,
+    steps: u64,
+}
+
+impl<'a> Simulator<'a> {
+    fn new(cfg: &'a SimConfig, plant: PlantParams) -> Simulator<'a> {
+        let cmd = match cfg.brake {
+            BrakeMode::Pid => Command::Pid {
+                pid: Pid::new(cfg.pid, 0.0, cfg.p_max_bar),
+                next_k: 0,
+                line: DelayLine::new(cfg.actuator_delay_s, 0.0),
+            },
+            BrakeMode::Ramp => Command::Ramp(Ramp {
+                onset: cfg.brake_onset_s,
+                rate: cfg.ramp_bar_per_s,
+                p_max: cfg.p_max_bar,
+            }),
+        };
+        Simulator {
+            cfg,
+            plant,
+            x: State {
+                v: cfg.v0,
+                omega: cfg.v0 / plant.r,
+                p: 0.0,
+                impulse: 0.0,
+            },
+            t: 0.0,
+            cmd,
+            sensors: SensorBank::new(&cfg.sensors, cfg.seed),
+            locked_s: 0.0,
+            samples: 0,
+            steps: 0,
+        }
+    }
+
+    fn pid_time(&self, k: u64) -> f64 {
+        self.cfg.brake_onset_s + k as f64 * self.cfg.pid.ts
+    }
+
+    /// Controller sample and actuator switch at the current instant.
+    fn control(&mut self) {
+        let t = self.t;
+        let (lam_target, r) = (self.cfg.target_slip, self.plant.r);
+        let x = self.x;
+        let onset = self.cfg.brake_onset_s;
+        let ts = self.cfg.pid.ts;
+        if let Command::Pid { pid, next_k, line } = &mut self.cmd {
+            if onset + *next_k as f64 * ts <= t + TIME_TOL {
+                let setpoint = lam_target * x.v;
+                let y = x.v - x.omega * r;
+                let u = pid.update(setpoint, y);
+                line.push(t, u);
+                *next_k += 1;
+            }
+            line.advance_to(t, TIME_TOL);
+        }
+    }
+
+    /// The next event strictly after the current instant.
+    fn next_event(&self) -> f64 {
+        let t = self.t;
+        let mut te = self.cfg.duration_s;
+        let mut consider = |c: f64| {
+            if c > t + TIME_TOL && c < te {
+                te = c;
+            }
+        };
+        if let Some(s) = self.sensors.next_event_after(t, TIME_TOL) {
+            consider(s);
+        }
+        match &self.cmd {
+            Command::Pid { next_k, line, .. } => {
+                consider(self.pid_time(*next_k));
+                if let Some(s) = line.next_switch() {
+                    consider(s);
+                }
+            }
+            Command::Ramp(ramp) => {
+                let d = self.cfg.actuator_delay_s;
+                consider(ramp.onset + d);
+                consider(ramp.saturation_time() + d);
+            }
+        }
+        te
+    }
+
+    fn truth(&self) -> TruthRow {
+        let x = &self.x;
+        TruthRow {
+            t: self.t,
+            omega: x.omega,
+            v: x.v,
+            slip: self.plant.slip(x),
+            mu: self.plant.mu(x),
+            mass: self.plant.m,
+            brake_torque: self.plant.brake_torque(x),
+            brake_pressure: x.p,
+            surface: self.cfg.surface,
+        }
+    }
+
+    /// Integrate to `te`; returns false if v fell below `v_stop` on the way.
+    fn integrate_to(&mut self, te: f64) -> bool {
+        let span = te - self.t;
+        let h_max = self.cfg.dt.min(1.0 / self.plant.stiffness(&self.x));
+        let n = ((span / h_max) - 1e-9).ceil().max(1.0) as u64;
+        let h = span / n as f64;
+        // The delayed command on this segment. Every switch and kink is an event, so inside
+        // the segment it is affine: a constant (PID output held by the delay line) or the
+        // ramp. Taking the affine piece from the segment's midpoint gives the right-hand limit
+        // at the segment start, so a jump at an event is seen by all four RK4 stages.
+        let (u0, slope) = match &self.cmd {
+            Command::Pid { line, .. } => (line.output(), 0.0),
+            Command::Ramp(r) => {
+                let mid = self.t + 0.5 * span - self.cfg.actuator_delay_s;
+                let slope = if mid > r.onset && mid < r.saturation_time() {
+                    r.rate
+                } else {
+                    0.0
+                };
+                (r.command(mid) - slope * mid, slope)
+            }
+        };
+        let delay = self.cfg.actuator_delay_s;
+        let u = |t: f64| u0 + slope * (t - delay);
+        let t0 = self.t;
+        for i in 0..n {
+            let ti = t0 + i as f64 * h;
+            self.x = self.plant.rk4_step(&self.x, ti, h, &u);
+            self.steps += 1;
+            if self.x.omega == 0.0 && self.x.v > 0.0 {
+                self.locked_s += h;
+            }
+            if self.x.v < self.cfg.v_stop {
+                self.t = t0 + (i + 1) as f64 * h;
+                return false;
+            }
+        }
+        self.t = te;
+        true
+    }
+
+    fn run(
+        &mut self,
+        on_sample: &mut dyn FnMut(&Sample),
+        on_truth: &mut dyn FnMut(&TruthRow),
+    ) -> Summary {
+        let stop = loop {
+            self.control();
+            let truth = self.truth();
+            self.samples += self.sensors.sample_due(
+                self.t,
+                TIME_TOL,
+                &self.plant,
+                &self.x,
+                on_sample,
+                &mut || on_truth(&truth),
+            ) as u64;
+            if self.x.v < self.cfg.v_stop {
+                break StopReason::Stopped;
+            }
+            if self.t >= self.cfg.duration_s - TIME_TOL {
+                break StopReason::Duration;
+            }
+            let te = self.next_event();
+            if !self.integrate_to(te) {
+                break StopReason::Stopped;
+            }
+        };
+        Summary {
+            stop,
+            t_end: self.t,
+            end: self.x,
+            omega0: self.cfg.v0 / self.plant.r,
+            locked_s: self.locked_s,
+            samples: self.samples,
+            steps: self.steps,
+        }
+    }
 }
