@@ -4,6 +4,7 @@
 pub mod core;
 pub mod paper;
 pub mod quarter;
+pub mod simfeed;
 
 use crate::surface::Surface;
 

@@ -35,6 +35,11 @@ pub struct PaperConfig {
     pub q_slip: f64,
     pub q_mu: f64,
     pub q_mass: f64,
+    /// Brake-torque measurement noise σ_T (N·m), entering as input noise.
+    pub tb_sd: f64,
+    /// Zero-order-hold error model: a torque step ΔT between samples adds
+    /// (factor·ΔT)² to the input variance over the next interval.
+    pub tb_hold_factor: f64,
     /// Prior standard deviation of v at initialisation (m/s); v̂₀ = r·ω₀ (free rolling).
     pub v0_sd: f64,
     /// Slip denominator floor v_ε (m/s).
@@ -64,6 +69,8 @@ impl Default for PaperConfig {
             q_slip: 1e-10,
             q_mu: 1e-10,
             q_mass: 1e-6,
+            tb_sd: 5.0,
+            tb_hold_factor: 0.5,
             v0_sd: 0.5,
             v_eps: 0.5,
             v_gate: 3.0,
@@ -225,6 +232,10 @@ impl Model<5> for PaperModel {
     }
 }
 
+fn model_slip(m: &PaperModel, x: &Vector<5>) -> (f64, f64, f64) {
+    m.slip(x)
+}
+
 /// The paper's filter (corrected), for a given road surface.
 #[derive(Clone, Debug)]
 pub struct PaperFilter {
@@ -236,6 +247,7 @@ pub struct PaperFilter {
     ekf: Option<Ekf<5>>,
     t: f64,
     tb: f64,
+    dtb: f64,
     standstill: bool,
     moving: usize,
     monitor: NisMonitor,
@@ -265,6 +277,7 @@ impl PaperFilter {
             ekf: None,
             t: f64::NAN,
             tb: 0.0,
+            dtb: 0.0,
             standstill: false,
             moving: 0,
             monitor: NisMonitor::new(cfg.nis_window, cfg.nis_z),
@@ -320,6 +333,14 @@ impl PaperFilter {
                 e.p[(V, V)] += model.q[V] * dt;
             } else {
                 e.predict(&model, &tb, dt);
+                // Input uncertainty: the held torque differs from the true one by the sensor
+                // noise and, while the torque moves, by up to the last step between samples.
+                // It enters ω (and, through the slip, λ and μ) as δx = b δT, b = ∂x/∂T_b.
+                let var_t = self.cfg.tb_sd.powi(2) + (self.cfg.tb_hold_factor * self.dtb).powi(2);
+                let (lam, lw, _) = model_slip(&model, &e.x);
+                let bw = -dt / model.j;
+                let b = Vector::<5>::from([bw, 0.0, lw * bw, model.curve.dmu(lam) * lw * bw, 0.0]);
+                e.p += b * b.transpose() * var_t;
             }
         }
     }
@@ -469,7 +490,9 @@ impl Estimator for PaperFilter {
                 if self.ekf.is_some() {
                     self.predict_to(m.t);
                 }
-                self.tb = m.value.max(0.0);
+                let tb = m.value.max(0.0);
+                self.dtb = (tb - self.tb).abs();
+                self.tb = tb;
                 None
             }
             MeasKind::WheelSpeed => {

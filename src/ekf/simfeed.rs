@@ -1,0 +1,21 @@
+//! Feed simulator samples straight into an estimator (no CAN in between): used by the
+//! Monte Carlo validation and the end-to-end tests.
+
+use super::{MeasKind, Measurement};
+use crate::sim::{Sample, SensorKind};
+
+/// The measurements in one simulator sample: ω of the braked wheel (FL), the brake torque,
+/// v_ref, a_x. At most one per sample.
+pub fn measurement(s: &Sample) -> Measurement {
+    let (kind, value) = match s.kind {
+        SensorKind::WheelSpeeds => (MeasKind::WheelSpeed, s.values[0]),
+        SensorKind::Brake => (MeasKind::BrakeTorque, s.values[1]),
+        SensorKind::VehicleSpeed => (MeasKind::VehicleSpeed, s.values[0]),
+        SensorKind::Accel => (MeasKind::Accel, s.values[0]),
+    };
+    Measurement {
+        t: s.t,
+        kind,
+        value,
+    }
+}
