@@ -1,10 +1,12 @@
 //! Estimators behind one trait. The pipeline feeds [`Measurement`]s in time order; every
 //! wheel-speed measurement yields one [`Estimate`] row of the track.
 
+pub mod bank;
 pub mod core;
 pub mod paper;
 pub mod quarter;
 pub mod simfeed;
+pub mod validate;
 
 use crate::surface::Surface;
 

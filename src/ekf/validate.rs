@@ -1,0 +1,315 @@
+//! Monte Carlo validation harness: simulate, feed the samples straight into a filter, compare
+//! with the truth. Used by `canekf validate` and by the accuracy tests.
+
+use super::bank::{BankConfig, BankFilter};
+use super::core::{Matrix, Vector, chi2_mean_band};
+use super::paper::{PaperConfig, PaperFilter};
+use super::{Estimate, Estimator, MeasKind, Measurement, Summary};
+use crate::error::Result;
+use crate::sim::{self, Sample, SensorKind, SensorSpec, SimConfig, TruthRow};
+use crate::surface::Surface;
+use crate::vehicle::Vehicle;
+
+/// Which filter to validate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum FilterChoice {
+    /// The paper's filter, told the true road class.
+    Paper(PaperConfig),
+    Bank(BankConfig),
+}
+
+/// One Monte Carlo run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunSpec {
+    pub surface: Surface,
+    pub friction_scale: f64,
+    pub mass_true: f64,
+    /// The estimator's initial mass guess (the vehicle file's `mass_kg`).
+    pub mass_guess: f64,
+    pub seed: u64,
+    pub sensors: Vec<SensorSpec>,
+    /// True brake gain / the vehicle file's gain (1.0 = calibrated). With ≠ 1 the filter gets
+    /// T_b = k_file · p_measured while the plant brakes with k_file · factor · p.
+    pub gain_factor: f64,
+    pub filter: FilterChoice,
+}
+
+impl RunSpec {
+    /// The default scenario on `surface` with the default sensors and the bank.
+    pub fn new(surface: Surface, seed: u64) -> RunSpec {
+        RunSpec {
+            surface,
+            friction_scale: 1.0,
+            mass_true: Vehicle::default().mass_kg,
+            mass_guess: Vehicle::default().mass_kg,
+            seed,
+            sensors: SimConfig::default_sensors(),
+            gain_factor: 1.0,
+            filter: FilterChoice::Bank(BankConfig::default()),
+        }
+    }
+}
+
+/// One wheel-speed instant of a run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Row {
+    pub est: Estimate,
+    pub truth: TruthRow,
+    /// NEES of [ω, v, s, m] of the most probable class's filter (bank only).
+    pub nees: Option<f64>,
+}
+
+/// A finished run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunResult {
+    pub spec: RunSpec,
+    pub onset: f64,
+    pub rows: Vec<Row>,
+    pub summary: Summary,
+}
+
+fn noise(sensors: &[SensorSpec], kind: SensorKind) -> Option<f64> {
+    sensors.iter().find(|s| s.kind == kind).map(|s| s.noise_sd)
+}
+
+/// The most probable class's index, state and covariance.
+type MemberState = (usize, Vector<5>, Matrix<5>);
+
+/// Simulate one run and filter it.
+pub fn run_one(spec: &RunSpec, vehicle: &Vehicle) -> Result<RunResult> {
+    let cfg = SimConfig {
+        friction_scale: spec.friction_scale,
+        mass_kg: spec.mass_true,
+        sensors: spec.sensors.clone(),
+        seed: spec.seed,
+        ..SimConfig::for_surface(spec.surface)
+    };
+    let truth_vehicle = Vehicle {
+        brake_gain_nm_per_bar: vehicle.brake_gain_nm_per_bar * spec.gain_factor,
+        mass_kg: spec.mass_true,
+        ..vehicle.clone()
+    };
+    let filter_vehicle = Vehicle {
+        mass_kg: spec.mass_guess,
+        ..vehicle.clone()
+    };
+    let omega_sd = noise(&spec.sensors, SensorKind::WheelSpeeds).unwrap_or(0.2);
+    let tb_sd =
+        noise(&spec.sensors, SensorKind::Brake).unwrap_or(0.5) * vehicle.brake_gain_nm_per_bar;
+    let mut bank = None;
+    let mut paper = None;
+    match spec.filter {
+        FilterChoice::Paper(p) => {
+            paper = Some(PaperFilter::new(
+                &filter_vehicle,
+                spec.surface,
+                &PaperConfig {
+                    omega_sd,
+                    tb_sd: tb_sd.max(1e-3),
+                    ..p
+                },
+            ))
+        }
+        FilterChoice::Bank(b) => {
+            bank = Some(BankFilter::new(
+                &filter_vehicle,
+                &BankConfig {
+                    omega_sd,
+                    tb_sd: tb_sd.max(1e-3),
+                    vref_sd: noise(&spec.sensors, SensorKind::VehicleSpeed).unwrap_or(b.vref_sd),
+                    ax_sd: noise(&spec.sensors, SensorKind::Accel).unwrap_or(b.ax_sd),
+                    ..b
+                },
+            ))
+        }
+    }
+    let kb_file = vehicle.brake_gain_nm_per_bar;
+    let mut ests: Vec<(Estimate, Option<MemberState>)> = Vec::new();
+    let mut truth = Vec::new();
+    let mut on_sample = |s: &Sample| {
+        let mut m = super::simfeed::measurement(s);
+        if m.kind == MeasKind::BrakeTorque {
+            m = Measurement {
+                value: s.values[0] * kb_file,
+                ..m
+            };
+        }
+        if let Some(f) = paper.as_mut() {
+            if let Some(e) = f.step(&m) {
+                ests.push((e, None));
+            }
+        } else if let Some(f) = bank.as_mut()
+            && let Some(e) = f.step(&m)
+        {
+            let k = Surface::ALL
+                .iter()
+                .position(|s| *s == e.surface)
+                .unwrap_or(0);
+            let (_, x, p) = f.states()[k];
+            ests.push((e, Some((k, x, p))));
+        }
+    };
+    sim::run(&cfg, &truth_vehicle, &mut on_sample, &mut |t| {
+        truth.push(*t)
+    })?;
+    let summary = match (&paper, &bank) {
+        (Some(f), _) => f.summary(),
+        (_, Some(f)) => f.summary(),
+        _ => Summary::default(),
+    };
+    let rows = ests
+        .into_iter()
+        .zip(truth)
+        .map(|((est, st), truth)| {
+            let nees = st.and_then(|(_, x, p)| {
+                let e = nalgebra::Vector4::new(
+                    x[0] - truth.omega,
+                    x[1] - truth.v,
+                    x[2] - spec.friction_scale,
+                    x[3] - spec.mass_true,
+                );
+                let p4 = p.fixed_view::<4, 4>(0, 0).into_owned();
+                p4.cholesky().map(|c| e.dot(&c.solve(&e)))
+            });
+            Row { est, truth, nees }
+        })
+        .collect();
+    Ok(RunResult {
+        spec: spec.clone(),
+        onset: cfg.brake_onset_s,
+        rows,
+        summary,
+    })
+}
+
+/// Aggregate figures over runs (errors in % of the true mass, RMSE over runs).
+#[derive(Clone, Debug, PartialEq, Default, serde::Serialize)]
+pub struct Metrics {
+    pub runs: usize,
+    /// Mass RMSE and 95th percentile of |error| (%) at 0.5, 1, 2 s after brake onset and at
+    /// the end of the run.
+    pub mass_rmse_pct: [f64; 4],
+    pub mass_p95_pct: [f64; 4],
+    /// Fraction of runs with the right class at 0.5 s and at the end.
+    pub class_ok_05: f64,
+    pub class_ok_end: f64,
+    /// μ RMSE after 0.5 s; v and λ RMSE after 0.5 s while v > 3 m/s.
+    pub mu_rmse: f64,
+    pub v_rmse: f64,
+    pub slip_rmse: f64,
+    /// Fraction of instants (after 0.2 s) with the run-averaged NEES inside its 95% band.
+    pub nees_pass: f64,
+    /// Fraction of runs whose NIS mean lies inside its 95% band.
+    pub nis_pass: f64,
+    /// Runs with |e_m| > 3σ at the end that the health flag did not mark.
+    pub silent_failures: usize,
+    /// Runs with |e_m| > 3σ at the end.
+    pub over_3sigma: usize,
+}
+
+/// The time points of the mass figures, seconds after brake onset.
+pub const MASS_TIMES: [f64; 3] = [0.5, 1.0, 2.0];
+
+fn at(r: &RunResult, dt: f64) -> &Row {
+    let t = r.onset + dt - 1e-9;
+    r.rows
+        .iter()
+        .find(|row| row.est.t >= t)
+        .unwrap_or_else(|| r.rows.last().expect("a run has rows"))
+}
+
+fn rms(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+fn p95(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let mut a: Vec<f64> = v.iter().map(|x| x.abs()).collect();
+    a.sort_by(f64::total_cmp);
+    a[((a.len() as f64 * 0.95).ceil() as usize).clamp(1, a.len()) - 1]
+}
+
+/// Figures over a set of runs.
+pub fn evaluate(results: &[RunResult]) -> Metrics {
+    let mut m = Metrics {
+        runs: results.len(),
+        ..Metrics::default()
+    };
+    if results.is_empty() {
+        return m;
+    }
+    let mut errs: [Vec<f64>; 4] = Default::default();
+    let (mut ok05, mut okend) = (0usize, 0usize);
+    let (mut mu, mut v, mut lam) = (Vec::new(), Vec::new(), Vec::new());
+    let mut nis_ok = 0;
+    for r in results {
+        let mt = r.spec.mass_true;
+        for (k, dt) in MASS_TIMES.iter().enumerate() {
+            errs[k].push(100.0 * (at(r, *dt).est.mass / mt - 1.0));
+        }
+        let last = r.rows.last().expect("a run has rows");
+        errs[3].push(100.0 * (last.est.mass / mt - 1.0));
+        ok05 += (at(r, 0.5).est.surface == r.spec.surface) as usize;
+        okend += (last.est.surface == r.spec.surface) as usize;
+        for row in &r.rows {
+            if row.est.t >= r.onset + 0.5 {
+                mu.push(row.est.mu - row.truth.mu);
+                if row.truth.v > 3.0 {
+                    v.push(row.est.v - row.truth.v);
+                    lam.push(row.est.slip - row.truth.slip);
+                }
+            }
+        }
+        let n = r.rows.len();
+        let (lo, hi) = chi2_mean_band(n, 1.0, 1.959964);
+        if (lo..=hi).contains(&r.summary.nis_mean) {
+            nis_ok += 1;
+        }
+        let e = (last.est.mass - mt).abs();
+        if e > 3.0 * last.est.mass_sd {
+            m.over_3sigma += 1;
+            if last.est.healthy {
+                m.silent_failures += 1;
+            }
+        }
+    }
+    for (k, e) in errs.iter().enumerate() {
+        m.mass_rmse_pct[k] = rms(e);
+        m.mass_p95_pct[k] = p95(e);
+    }
+    m.class_ok_05 = ok05 as f64 / results.len() as f64;
+    m.class_ok_end = okend as f64 / results.len() as f64;
+    m.mu_rmse = rms(&mu);
+    m.v_rmse = rms(&v);
+    m.slip_rmse = rms(&lam);
+    m.nis_pass = nis_ok as f64 / results.len() as f64;
+    // NEES averaged over runs at each sample index, after 0.2 s from onset.
+    let n_min = results.iter().map(|r| r.rows.len()).min().unwrap_or(0);
+    let (mut pass, mut total) = (0usize, 0usize);
+    let (lo, hi) = chi2_mean_band(results.len(), 4.0, 1.959964);
+    for i in 0..n_min {
+        if results[0].rows[i].est.t < results[0].onset + 0.2 {
+            continue;
+        }
+        let vals: Vec<f64> = results.iter().filter_map(|r| r.rows[i].nees).collect();
+        if vals.len() != results.len() {
+            continue;
+        }
+        let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+        total += 1;
+        if (lo..=hi).contains(&mean) {
+            pass += 1;
+        }
+    }
+    m.nees_pass = if total > 0 {
+        pass as f64 / total as f64
+    } else {
+        f64::NAN
+    };
+    m
+}
