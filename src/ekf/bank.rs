@@ -1,12 +1,13 @@
 //! The multiple-model bank (`--filter bank`, the default): one EKF per road class, each with
-//! state x = [ω, v, s, m, b_a] — s a friction scale on that class's Burckhardt curve, b_a the
-//! accelerometer bias — run side by side on the same measurements. Class probabilities come
+//! state x = [ω, v, s, m, b_a, T_b] — s a friction scale on that class's Burckhardt curve, b_a
+//! the accelerometer bias, T_b the brake torque (measured, smoothed by the filter) — run side by side on the same measurements. Class probabilities come
 //! from the innovation likelihoods (floored so that no model dies); with `imm` the models are
 //! mixed every step through a Markov switching matrix (roads that change within a stop).
 //!
 //! Measurements (each a sequential scalar update; all optional except ω): wheel speed ω,
-//! vehicle speed v_ref, longitudinal specific force a_x = −g s μ(λ) + b_a. The brake torque is
-//! an input. See docs/ESTIMATOR.md.
+//! vehicle speed v_ref, longitudinal specific force a_x = −g s μ(λ) + b_a, and the brake torque
+//! (the input, carried as a random-walk state so that its sensor noise is filtered rather than
+//! integrated into ω). See docs/ESTIMATOR.md.
 
 use super::core::{CoreConfig, Ekf, Matrix, Model, NisMonitor, Row, Vector, floor_eigen};
 use super::paper::sanitize;
@@ -18,8 +19,15 @@ use crate::vehicle::Vehicle;
 const W: usize = 0;
 const V: usize = 1;
 const S: usize = 2;
+/// Index of the force coefficient κ = m·s (the mass is κ/s; see [`BankModel`]).
+const K_: usize = 3;
+/// Index of the mass in the physical coordinates [ω, v, s, m, b_a, T_b] of
+/// [`BankFilter::states`].
 const M: usize = 3;
 const B: usize = 4;
+const T: usize = 5;
+/// State dimension.
+pub const N: usize = 6;
 /// Number of road classes.
 const K: usize = 4;
 
@@ -33,6 +41,11 @@ pub struct BankConfig {
     /// Brake-torque noise σ_T and zero-order-hold error factor (see the paper filter).
     pub tb_sd: f64,
     pub tb_hold_factor: f64,
+    /// Relative standard deviation of the brake-torque calibration (k_b of the vehicle file).
+    /// The mass is collinear with the brake gain for any sensor set (m̂ ≈ m·k_file/k_true), so
+    /// this is added to the reported mass σ as a consider term: σ_m² += (m̂·σ_k)². 0 = the
+    /// torque is exact (tier A of the validation).
+    pub brake_gain_sd: f64,
     /// Process noise spectral densities (unit²/s) of ω and v.
     pub q_omega: f64,
     pub q_v: f64,
@@ -44,6 +57,12 @@ pub struct BankConfig {
     pub q_m_drive: f64,
     /// Accelerometer-bias random walk.
     pub q_bias: f64,
+    /// Brake-torque random walk ((N·m)²/s); torque jumps beyond 3·√2·σ_T between samples
+    /// are followed by inflating its variance (see docs/ESTIMATOR.md).
+    pub q_torque: f64,
+    /// Smoothing factor of the running mean of squared torque differences that adapts the
+    /// torque random walk (q_T = max(q_torque, (mean Δz² − 2σ_T²)/Δt)).
+    pub torque_alpha: f64,
     /// Priors: friction scale N(1, s_sd²), bias N(0, bias_sd²), v₀ = rω₀ ± v0_sd.
     pub s_sd: f64,
     pub bias_sd: f64,
@@ -61,6 +80,14 @@ pub struct BankConfig {
     pub max_gap_s: f64,
     /// Floor of each class probability.
     pub p_floor: f64,
+    /// Weight of the class evidence in steady braking (no torque movement beyond noise).
+    pub quiet_weight: f64,
+    /// Torque variability (q_T above its floor, (N·m)²/s) that counts as excitation, and how
+    /// long excitation lasts after the torque last moved (s).
+    pub excitation_q: f64,
+    pub excitation_hold_s: f64,
+    /// Pool the innovation variance over the classes in the class likelihood.
+    pub pooled_likelihood: bool,
     /// Interacting multiple model (Markov switching between classes) instead of a static bank.
     pub imm: bool,
     /// Mean sojourn time of a road class for the IMM (s): π_ii = 1 − Δt/τ.
@@ -75,6 +102,26 @@ pub struct BankConfig {
     pub core: CoreConfig,
 }
 
+impl BankConfig {
+    /// The defaults for an idealised simulation (tier A): the brake torque is exact.
+    pub fn tier_a() -> Self {
+        BankConfig {
+            brake_gain_sd: 0.0,
+            ..BankConfig::default()
+        }
+    }
+
+    /// Process-noise densities (ω, v, s, m, b_a, T_b) while braking or not.
+    pub fn q(&self, braking: bool) -> [f64; N] {
+        let (qs, qm) = if braking {
+            (self.q_s_stop, self.q_m_stop)
+        } else {
+            (self.q_s_drive, self.q_m_drive)
+        };
+        [self.q_omega, self.q_v, qs, qm, self.q_bias, self.q_torque]
+    }
+}
+
 impl Default for BankConfig {
     fn default() -> Self {
         BankConfig {
@@ -83,23 +130,30 @@ impl Default for BankConfig {
             ax_sd: 0.05,
             tb_sd: 5.0,
             tb_hold_factor: 0.5,
-            q_omega: 0.5_f64.powi(2),
-            q_v: 0.02_f64.powi(2),
+            brake_gain_sd: 0.02,
+            q_omega: 1e-3,
+            q_v: 1e-5,
             q_s_stop: 1e-4_f64.powi(2),
             q_s_drive: 0.05_f64.powi(2),
             q_m_stop: 1e-6,
             q_m_drive: 1.0,
             q_bias: 1e-4_f64.powi(2),
+            q_torque: 1.0,
+            torque_alpha: 0.05,
             s_sd: 0.1,
             bias_sd: 0.3,
             v0_sd: 0.5,
             v_eps: 0.5,
             v_gate: 3.0,
-            tb_gate: 5.0,
+            tb_gate: 20.0,
             lock_slip: 0.9,
             v_standstill: 0.3,
             max_gap_s: 0.5,
             p_floor: 1e-6,
+            pooled_likelihood: true,
+            quiet_weight: 0.1,
+            excitation_q: 100.0,
+            excitation_hold_s: 0.3,
             imm: false,
             sojourn_s: 1.5,
             map_hysteresis: 0.9,
@@ -111,62 +165,98 @@ impl Default for BankConfig {
     }
 }
 
-/// The quarter-car model of one road class, state [ω, v, s, m, b_a].
+/// The quarter-car model of one road class. Internal state [ω, v, s, κ, b_a, T_b] with the
+/// force coefficient κ = m·s in place of the mass: the wheel equation is linear in κ and the
+/// vehicle equation linear in s, which straightens the m–s ridge (m·s is what the wheel
+/// "weighs"; s alone is what the deceleration measures). The mass is reported as κ/s.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BankModel {
     pub r: f64,
     pub j: f64,
     pub curve: Burckhardt,
     pub v_eps: f64,
-    /// Process noise (ω, v, s, m, b_a) in force for the current interval.
-    pub q: [f64; 5],
+    /// Process noise (ω, v, s, m, b_a, T_b) in force for the current interval.
+    pub q: [f64; N],
     pub m_scale: f64,
 }
 
+fn row(v: [f64; N]) -> Row<N> {
+    Row::<N>::from_row_slice(&v)
+}
+
+/// Internal [ω, v, s, κ, b_a, T_b] → physical [ω, v, s, m, b_a, T_b], covariance by the
+/// Jacobian (m = κ/s).
+pub fn to_physical(x: &Vector<N>, p: &Matrix<N>) -> (Vector<N>, Matrix<N>) {
+    let (s, k) = (x[S], x[K_]);
+    let mut y = *x;
+    y[M] = k / s;
+    let mut j = Matrix::<N>::identity();
+    j[(M, S)] = -k / (s * s);
+    j[(M, K_)] = 1.0 / s;
+    (y, j * p * j.transpose())
+}
+
+/// Physical → internal (κ = m·s).
+pub fn from_physical(y: &Vector<N>, p: &Matrix<N>) -> (Vector<N>, Matrix<N>) {
+    let (s, m) = (y[S], y[M]);
+    let mut x = *y;
+    x[K_] = m * s;
+    let mut j = Matrix::<N>::identity();
+    j[(K_, S)] = m;
+    j[(K_, M)] = s;
+    (x, j * p * j.transpose())
+}
+
 impl BankModel {
-    fn slip(&self, x: &Vector<5>) -> (f64, f64, f64) {
+    fn slip(&self, x: &Vector<N>) -> (f64, f64, f64) {
         slip(x[W].max(0.0), x[V].max(0.0), self.r, self.v_eps)
     }
 
-    /// Tyre force per unit mass and gravity, s·μ_i(λ), and its partials.
-    fn locked(&self, x: &Vector<5>, tb: f64) -> bool {
+    /// Whether the brake holds the wheel at rest: ω ≈ 0 and T_b ≥ r F_x.
+    fn locked(&self, x: &Vector<N>) -> bool {
         let (lam, _, _) = self.slip(x);
-        x[W] <= 1e-9 && tb >= self.r * G * x[S] * self.curve.mu(lam) * x[M]
+        x[W] <= 1e-9 && x[T].max(0.0) >= self.r * G * self.curve.mu(lam) * x[K_]
     }
 
     /// μ = s·μ_i(λ) and its gradient with respect to the state.
-    pub fn mu(&self, x: &Vector<5>) -> (f64, Row<5>) {
+    pub fn mu(&self, x: &Vector<N>) -> (f64, Row<N>) {
         let (lam, lw, lv) = self.slip(x);
         let mu0 = self.curve.mu(lam);
         let d = x[S] * self.curve.dmu(lam);
-        (x[S] * mu0, Row::<5>::new(d * lw, d * lv, mu0, 0.0, 0.0))
+        (x[S] * mu0, row([d * lw, d * lv, mu0, 0.0, 0.0, 0.0]))
     }
 }
 
-impl Model<5> for BankModel {
-    type Input = f64;
+impl Model<N> for BankModel {
+    type Input = ();
 
-    fn f(&self, x: &Vector<5>, tb: &f64) -> Vector<5> {
-        let tb = tb.max(0.0);
-        let (mu, _) = self.mu(x);
-        let wdot = if self.locked(x, tb) {
+    fn f(&self, x: &Vector<N>, _: &()) -> Vector<N> {
+        let tb = x[T].max(0.0);
+        let (lam, _, _) = self.slip(x);
+        let mu0 = self.curve.mu(lam);
+        let wdot = if self.locked(x) {
             0.0
         } else {
-            (self.r * G * mu * x[M] - tb) / self.j
+            (self.r * G * x[K_] * mu0 - tb) / self.j
         };
-        let vdot = if x[V] <= 0.0 { 0.0 } else { -G * mu };
-        Vector::<5>::from([wdot, vdot, 0.0, 0.0, 0.0])
+        let vdot = if x[V] <= 0.0 { 0.0 } else { -G * x[S] * mu0 };
+        Vector::<N>::from([wdot, vdot, 0.0, 0.0, 0.0, 0.0])
     }
 
-    fn jacobian(&self, x: &Vector<5>, tb: &f64) -> Matrix<5> {
-        let mut a = Matrix::<5>::zeros();
-        let (mu, dmu) = self.mu(x);
-        if !self.locked(x, tb.max(0.0)) {
+    fn jacobian(&self, x: &Vector<N>, _: &()) -> Matrix<N> {
+        let mut a = Matrix::<N>::zeros();
+        let (lam, lw, lv) = self.slip(x);
+        let mu0 = self.curve.mu(lam);
+        let d0 = self.curve.dmu(lam);
+        let (_, dmu) = self.mu(x);
+        if !self.locked(x) {
             let k = self.r * G / self.j;
-            for c in 0..3 {
-                a[(W, c)] = k * x[M] * dmu[c];
+            a[(W, W)] = k * x[K_] * d0 * lw;
+            a[(W, V)] = k * x[K_] * d0 * lv;
+            a[(W, K_)] = k * mu0;
+            if x[T] > 0.0 {
+                a[(W, T)] = -1.0 / self.j;
             }
-            a[(W, M)] = k * mu;
         }
         if x[V] > 0.0 {
             for c in 0..3 {
@@ -176,19 +266,32 @@ impl Model<5> for BankModel {
         a
     }
 
-    fn q_c(&self, _x: &Vector<5>) -> Matrix<5> {
-        Matrix::<5>::from_diagonal(&Vector::<5>::from(self.q))
+    /// `q` is given in physical coordinates (…, s, m, …); κ = m·s maps it through
+    /// ∂κ/∂(s, m) = (m, s).
+    fn q_c(&self, x: &Vector<N>) -> Matrix<N> {
+        let qp = Matrix::<N>::from_diagonal(&Vector::<N>::from(self.q));
+        let mut j = Matrix::<N>::identity();
+        j[(K_, S)] = x[K_] / x[S];
+        j[(K_, K_)] = x[S];
+        j * qp * j.transpose()
     }
 
-    fn stiffness(&self, x: &Vector<5>, _tb: &f64) -> f64 {
-        let (_, dmu) = self.mu(x);
-        self.r * G * x[M].abs() * dmu[W].abs() / self.j + G * dmu[V].abs()
+    fn stiffness(&self, x: &Vector<N>, _: &()) -> f64 {
+        let (lam, lw, lv) = self.slip(x);
+        let d0 = self.curve.dmu(lam).abs();
+        self.r * G * x[K_].abs() * d0 * lw.abs() / self.j + G * x[S].abs() * d0 * lv.abs()
     }
 
-    fn observe(&self, x: &Vector<5>, kind: MeasKind) -> Option<(f64, Row<5>)> {
+    fn observe(&self, x: &Vector<N>, kind: MeasKind) -> Option<(f64, Row<N>)> {
+        let unit = |i: usize| {
+            let mut h = Row::<N>::zeros();
+            h[i] = 1.0;
+            h
+        };
         match kind {
-            MeasKind::WheelSpeed => Some((x[W], Row::<5>::new(1.0, 0.0, 0.0, 0.0, 0.0))),
-            MeasKind::VehicleSpeed => Some((x[V], Row::<5>::new(0.0, 1.0, 0.0, 0.0, 0.0))),
+            MeasKind::WheelSpeed => Some((x[W], unit(W))),
+            MeasKind::VehicleSpeed => Some((x[V], unit(V))),
+            MeasKind::BrakeTorque => Some((x[T], unit(T))),
             MeasKind::Accel => {
                 // Specific force: −g s μ(λ) + b_a (independent of grade).
                 let (mu, dmu) = self.mu(x);
@@ -197,19 +300,18 @@ impl Model<5> for BankModel {
                 h[B] = 1.0;
                 Some((if moving { -G * mu } else { 0.0 } + x[B], h))
             }
-            MeasKind::BrakeTorque => None,
         }
     }
 
-    fn constrain(&self, x: &mut Vector<5>) {
+    fn constrain(&self, x: &mut Vector<N>) {
         x[W] = x[W].max(0.0);
         x[V] = x[V].max(0.0);
         x[S] = x[S].clamp(0.05, 2.0);
-        x[M] = x[M].max(0.05 * self.m_scale);
+        x[K_] = x[K_].max(0.0025 * self.m_scale);
     }
 
-    fn scales(&self) -> Vector<5> {
-        Vector::<5>::from([1.0, 1.0, 0.01, self.m_scale, 0.01])
+    fn scales(&self) -> Vector<N> {
+        Vector::<N>::from([1.0, 1.0, 0.01, self.m_scale, 0.01, 10.0])
     }
 }
 
@@ -217,7 +319,7 @@ impl Model<5> for BankModel {
 #[derive(Clone, Debug)]
 struct Member {
     model: BankModel,
-    ekf: Ekf<5>,
+    ekf: Ekf<N>,
     /// log of the (unnormalised) class probability.
     logp: f64,
     /// NIS of the last ω update.
@@ -244,7 +346,11 @@ pub struct BankFilter {
     initialised: bool,
     t: f64,
     tb: f64,
-    dtb: f64,
+    tb_jump: f64,
+    t_tb: f64,
+    dz2: f64,
+    q_torque: f64,
+    excited_until: f64,
     standstill: bool,
     moving: usize,
     map: usize,
@@ -268,18 +374,12 @@ impl BankFilter {
                     j: vehicle.wheel_inertia_kg_m2,
                     curve: s.burckhardt(),
                     v_eps: cfg.v_eps,
-                    q: [
-                        cfg.q_omega,
-                        cfg.q_v,
-                        cfg.q_s_drive,
-                        cfg.q_m_drive,
-                        cfg.q_bias,
-                    ],
+                    q: cfg.q(false),
                     m_scale: vehicle.mass_kg,
                 };
                 Member {
                     model,
-                    ekf: Ekf::new(Vector::<5>::zeros(), Matrix::<5>::identity(), cfg.core),
+                    ekf: Ekf::new(Vector::<N>::zeros(), Matrix::<N>::identity(), cfg.core),
                     logp: (1.0 / K as f64).ln(),
                     nis: 1.0,
                 }
@@ -294,7 +394,11 @@ impl BankFilter {
             initialised: false,
             t: f64::NAN,
             tb: 0.0,
-            dtb: 0.0,
+            tb_jump: 0.0,
+            t_tb: f64::NAN,
+            dz2: 2.0 * cfg.tb_sd.powi(2),
+            q_torque: cfg.q_torque,
+            excited_until: f64::NEG_INFINITY,
             standstill: false,
             moving: 0,
             map: 0,
@@ -327,13 +431,26 @@ impl BankFilter {
         p
     }
 
-    /// The state and covariance of each class's filter.
-    pub fn states(&self) -> Vec<(Surface, Vector<5>, Matrix<5>)> {
+    /// The state and covariance of each class's filter in physical coordinates
+    /// [ω, v, s, m, b_a, T_b] (m = κ/s, covariance by the Jacobian).
+    pub fn states(&self) -> Vec<(Surface, Vector<N>, Matrix<N>)> {
         Surface::ALL
             .iter()
             .zip(&self.members)
-            .map(|(s, m)| (*s, m.ekf.x, m.ekf.p))
+            .map(|(s, m)| {
+                let (x, p) = to_physical(&m.ekf.x, &m.ekf.p);
+                (*s, x, p)
+            })
             .collect()
+    }
+
+    /// NIS of each class's last wheel-speed update.
+    pub fn member_nis(&self) -> [f64; 4] {
+        let mut out = [0.0; 4];
+        for (o, m) in out.iter_mut().zip(&self.members) {
+            *o = m.nis;
+        }
+        out
     }
 
     /// Normalise the log-probabilities and apply the floor.
@@ -359,15 +476,8 @@ impl BankFilter {
         let keep = self.initialised;
         for m in self.members.iter_mut() {
             let (s, ps, mass, pm, b, pb) = if keep {
-                let e = &m.ekf;
-                (
-                    e.x[S],
-                    e.p[(S, S)],
-                    e.x[M],
-                    e.p[(M, M)],
-                    e.x[B],
-                    e.p[(B, B)],
-                )
+                let (y, py) = to_physical(&m.ekf.x, &m.ekf.p);
+                (y[S], py[(S, S)], y[M], py[(M, M)], y[B], py[(B, B)])
             } else {
                 (
                     1.0,
@@ -378,14 +488,16 @@ impl BankFilter {
                     cfg.bias_sd.powi(2),
                 )
             };
-            let x = Vector::<5>::from([w, self.r * w, s, mass, b]);
-            let p = Matrix::<5>::from_diagonal(&Vector::<5>::from([
+            let x = Vector::<N>::from([w, self.r * w, s, mass, b, self.tb]);
+            let p = Matrix::<N>::from_diagonal(&Vector::<N>::from([
                 cfg.omega_sd.powi(2),
                 cfg.v0_sd.powi(2),
                 ps,
                 pm,
                 pb,
+                cfg.tb_sd.powi(2),
             ]));
+            let (x, p) = from_physical(&x, &p);
             let (rej, upd) = (m.ekf.rejected, m.ekf.updates);
             m.ekf = Ekf::new(x, p, cfg.core);
             m.ekf.rejected = rej;
@@ -395,8 +507,9 @@ impl BankFilter {
         self.monitor.reset();
     }
 
+    /// Braking: the measured torque is clearly above its noise.
     fn braking(&self) -> bool {
-        self.tb >= self.cfg.tb_gate
+        self.tb >= self.cfg.tb_gate.max(4.0 * self.cfg.tb_sd)
     }
 
     /// IMM mixing of the shared states [ω, v, m, b_a]; each s_i stays local (it scales a
@@ -406,9 +519,13 @@ impl BankFilter {
         let stay = (1.0 - dt / self.cfg.sojourn_s).clamp(0.5, 1.0);
         let off = (1.0 - stay) / (K as f64 - 1.0);
         let pi = |i: usize, j: usize| if i == j { stay } else { off };
-        let shared = [W, V, M, B];
-        let old: Vec<(Vector<5>, Matrix<5>)> =
-            self.members.iter().map(|m| (m.ekf.x, m.ekf.p)).collect();
+        // Mixed in physical coordinates (the mass is shared, κ = m·s is not).
+        let shared = [W, V, M, B, T];
+        let old: Vec<(Vector<N>, Matrix<N>)> = self
+            .members
+            .iter()
+            .map(|m| to_physical(&m.ekf.x, &m.ekf.p))
+            .collect();
         let mut cbar = [0.0; K];
         for (j, c) in cbar.iter_mut().enumerate() {
             *c = (0..K).map(|i| pi(i, j) * p[i]).sum();
@@ -436,6 +553,7 @@ impl BankFilter {
                     p0[(S, a)] = 0.0;
                 }
             }
+            let (x0, p0) = from_physical(&x0, &p0);
             let m = &mut self.members[j];
             m.ekf.x = x0;
             m.ekf.p = floor_eigen(&p0, &m.model.scales(), self.cfg.core.eig_floor);
@@ -467,24 +585,14 @@ impl BankFilter {
             self.mix(dt);
         }
         let braking = self.braking();
-        let tb = self.tb;
-        let var_t = cfg.tb_sd.powi(2) + (cfg.tb_hold_factor * self.dtb).powi(2);
+        // While the torque moves, the ramp continues between samples: torque uncertainty
+        // grows by a fraction of the last jump in excess of the noise.
+        let ramp = (cfg.tb_hold_factor * self.tb_jump).powi(2);
         for m in self.members.iter_mut() {
-            m.model.q = if braking {
-                [cfg.q_omega, cfg.q_v, cfg.q_s_stop, cfg.q_m_stop, cfg.q_bias]
-            } else {
-                [
-                    cfg.q_omega,
-                    cfg.q_v,
-                    cfg.q_s_drive,
-                    cfg.q_m_drive,
-                    cfg.q_bias,
-                ]
-            };
-            m.ekf.predict(&m.model, &tb, dt);
-            let mut b = Vector::<5>::zeros();
-            b[W] = -dt / m.model.j;
-            m.ekf.p += b * b.transpose() * var_t;
+            m.model.q = cfg.q(braking);
+            m.model.q[T] = self.q_torque;
+            m.ekf.p[(T, T)] += ramp;
+            m.ekf.predict(&m.model, &(), dt);
         }
     }
 
@@ -492,12 +600,14 @@ impl BankFilter {
     fn update_all(&mut self, kind: MeasKind, z: f64, r: f64) -> f64 {
         let cfg = self.cfg;
         let braking = self.braking();
-        for m in self.members.iter_mut() {
+        let probs = self.probabilities();
+        let mut outs: [Option<(f64, f64)>; K] = [None; K];
+        for (k, m) in self.members.iter_mut().enumerate() {
             let Some((zhat, h)) = m.model.observe(&m.ekf.x, kind) else {
                 continue;
             };
             let (lam, _, _) = m.model.slip(&m.ekf.x);
-            let mut mask = Vector::<5>::repeat(1.0);
+            let mut mask = Vector::<N>::repeat(1.0);
             if m.ekf.x[V] < cfg.v_gate || lam > cfg.lock_slip || !braking || self.standstill {
                 mask[S] = 0.0;
                 mask[M] = 0.0;
@@ -511,14 +621,49 @@ impl BankFilter {
                 mask[V] = 0.0;
             }
             let out = m.ekf.update_scalar(&m.model, z, zhat, &h, r, &mask);
-            if out.s > 0.0 && out.s.is_finite() {
-                let ll = -0.5 * (out.nis.min(1e4) + (std::f64::consts::TAU * out.s).ln());
-                if !self.standstill {
-                    m.logp += ll;
-                }
-            }
+            outs[k] = Some((out.innovation, out.s));
             if kind == MeasKind::WheelSpeed {
                 m.nis = out.nis;
+            }
+        }
+        // Class likelihood with the innovation variance pooled over the classes: only the
+        // classes' different *predictions* are evidence, not their different confidence
+        // (a stiffer wheel model would otherwise win on noise alone; docs/ESTIMATOR.md).
+        if !self.standstill {
+            // Evidence weight: full while the brake torque moves (the classes differ in their
+            // transient response), `quiet_weight` in steady braking, where the classes
+            // explain the data equally well and only the noise models differ.
+            let w_ev = if self.t <= self.excited_until {
+                1.0
+            } else {
+                cfg.quiet_weight
+            };
+            let (mut s_pool, mut wsum) = (0.0, 0.0);
+            for (o, p) in outs.iter().zip(probs) {
+                if let Some((_, s)) = o
+                    && *s > 0.0
+                    && s.is_finite()
+                {
+                    s_pool += p * s;
+                    wsum += p;
+                }
+            }
+            if wsum > 0.0 && cfg.pooled_likelihood {
+                s_pool /= wsum;
+            }
+            for (m, o) in self.members.iter_mut().zip(outs) {
+                if let Some((nu, s)) = o
+                    && s > 0.0
+                    && s.is_finite()
+                {
+                    let sv = if cfg.pooled_likelihood && wsum > 0.0 {
+                        s_pool
+                    } else {
+                        s
+                    };
+                    m.logp +=
+                        -0.5 * w_ev * ((nu * nu / sv).min(1e4) + (std::f64::consts::TAU * sv).ln());
+                }
             }
         }
         self.normalise();
@@ -575,7 +720,7 @@ impl BankFilter {
                 e.x[W] = 0.0;
                 e.x[V] = 0.0;
                 for i in [W, V] {
-                    for c in 0..5 {
+                    for c in 0..N {
                         e.p[(i, c)] = 0.0;
                         e.p[(c, i)] = 0.0;
                     }
@@ -610,13 +755,16 @@ impl BankFilter {
         for m in &self.members {
             let x = &m.ekf.x;
             let pm = &m.ekf.p;
+            let (_, pphys) = to_physical(x, pm);
+            let mass = x[K_] / x[S];
             let (lam, lw, lv) = m.model.slip(x);
             let (mu, dmu) = m.model.mu(x);
-            let gl = Row::<5>::new(lw, lv, 0.0, 0.0, 0.0);
+            let gl = row([lw, lv, 0.0, 0.0, 0.0, 0.0]);
             let var_l = (gl * pm * gl.transpose())[(0, 0)];
             let var_mu = (dmu * pm * dmu.transpose())[(0, 0)];
-            let vals = [x[W], x[V], lam, mu, x[M]];
-            let vars = [pm[(W, W)], pm[(V, V)], var_l, var_mu, pm[(M, M)]];
+            let vals = [x[W], x[V], lam, mu, mass];
+            let var_m = pphys[(M, M)] + (mass * self.cfg.brake_gain_sd).powi(2);
+            let vars = [pm[(W, W)], pm[(V, V)], var_l, var_mu, var_m];
             rows.push((vals, vars));
         }
         for (k, (vals, _)) in rows.iter().enumerate() {
@@ -710,8 +858,33 @@ impl Estimator for BankFilter {
             MeasKind::BrakeTorque => {
                 self.predict_to(m.t);
                 let tb = m.value.max(0.0);
-                self.dtb = (tb - self.tb).abs();
+                // A jump between samples beyond the noise: let the torque state follow it.
+                let noise = 3.0 * std::f64::consts::SQRT_2 * cfg.tb_sd;
+                let dz = tb - self.tb;
+                self.tb_jump = (dz.abs() - noise).max(0.0);
+                // Covariance matching: the torque's own variability from the first
+                // differences of its samples, var(Δz) = q_T Δt + 2σ_T².
+                let dt_t = m.t - self.t_tb;
+                if self.t_tb.is_finite() && dt_t > 0.0 {
+                    self.dz2 += cfg.torque_alpha * (dz * dz - self.dz2);
+                    // Subtract the noise level with a 3σ margin for the running mean's own
+                    // scatter, so that pure sensor noise leaves q_T at its floor.
+                    let a = cfg.torque_alpha;
+                    let margin = 1.0 + 3.0 * (2.0 * a / (2.0 - a)).sqrt();
+                    self.q_torque =
+                        ((self.dz2 - margin * 2.0 * cfg.tb_sd.powi(2)) / dt_t).max(cfg.q_torque);
+                }
+                self.t_tb = m.t;
                 self.tb = tb;
+                if self.tb_jump > 0.0 || self.q_torque > cfg.q_torque + cfg.excitation_q {
+                    self.excited_until = m.t + cfg.excitation_hold_s;
+                }
+                if self.initialised {
+                    for mb in self.members.iter_mut() {
+                        mb.ekf.p[(T, T)] += self.tb_jump.powi(2);
+                    }
+                    self.update_all(MeasKind::BrakeTorque, m.value, cfg.tb_sd.powi(2));
+                }
                 None
             }
             MeasKind::WheelSpeed => {

@@ -74,7 +74,7 @@ impl Default for PaperConfig {
             v0_sd: 0.5,
             v_eps: 0.5,
             v_gate: 3.0,
-            tb_gate: 5.0,
+            tb_gate: 20.0,
             lock_slip: 0.9,
             v_standstill: 0.3,
             max_gap_s: 0.5,

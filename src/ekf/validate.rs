@@ -1,7 +1,7 @@
 //! Monte Carlo validation harness: simulate, feed the samples straight into a filter, compare
 //! with the truth. Used by `canekf validate` and by the accuracy tests.
 
-use super::bank::{BankConfig, BankFilter};
+use super::bank::{self, BankConfig, BankFilter};
 use super::core::{Matrix, Vector, chi2_mean_band};
 use super::paper::{PaperConfig, PaperFilter};
 use super::{Estimate, Estimator, MeasKind, Measurement, Summary};
@@ -35,7 +35,8 @@ pub struct RunSpec {
 }
 
 impl RunSpec {
-    /// The default scenario on `surface` with the default sensors and the bank.
+    /// The default scenario on `surface` with the default sensors and the bank, tier A (the
+    /// filter's torque is exact, so no brake-calibration term in the mass σ).
     pub fn new(surface: Surface, seed: u64) -> RunSpec {
         RunSpec {
             surface,
@@ -45,7 +46,7 @@ impl RunSpec {
             seed,
             sensors: SimConfig::default_sensors(),
             gain_factor: 1.0,
-            filter: FilterChoice::Bank(BankConfig::default()),
+            filter: FilterChoice::Bank(BankConfig::tier_a()),
         }
     }
 }
@@ -73,7 +74,7 @@ fn noise(sensors: &[SensorSpec], kind: SensorKind) -> Option<f64> {
 }
 
 /// The most probable class's index, state and covariance.
-type MemberState = (usize, Vector<5>, Matrix<5>);
+type MemberState = (usize, Vector<{ bank::N }>, Matrix<{ bank::N }>);
 
 /// Simulate one run and filter it.
 pub fn run_one(spec: &RunSpec, vehicle: &Vehicle) -> Result<RunResult> {
