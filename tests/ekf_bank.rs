@@ -277,3 +277,50 @@ fn summary_lists_the_braking_event() {
     assert_eq!(s.mass, est.last().unwrap().mass);
     assert_eq!(s.surface, Some(Surface::WetAsphalt));
 }
+
+#[test]
+fn long_log_with_two_stops_on_different_roads() {
+    // Stop 1 on wet asphalt, 1.5 s of nothing, stop 2 on snow (time-shifted); the load is the
+    // same, the filter starts 25 % heavy.
+    let mut f = BankFilter::new(
+        &Vehicle {
+            mass_kg: 437.5,
+            ..Vehicle::default()
+        },
+        &BankConfig::tier_a(),
+    );
+    let mut t0 = 0.0;
+    let mut ends = Vec::new();
+    for surface in [Surface::WetAsphalt, Surface::Snow] {
+        let cfg = canekf::sim::SimConfig {
+            seed: 9,
+            duration_s: 6.0,
+            ..canekf::sim::SimConfig::for_surface(surface)
+        };
+        let mut last_t = 0.0;
+        canekf::sim::run(
+            &cfg,
+            &Vehicle::default(),
+            &mut |s| {
+                let mut m = canekf::ekf::simfeed::measurement(s);
+                m.t += t0;
+                last_t = m.t;
+                f.step(&m);
+            },
+            &mut |_| {},
+        )
+        .unwrap();
+        ends.push(last_t);
+        t0 = last_t + 1.5;
+    }
+    let s = f.summary();
+    assert_eq!(s.events.len(), 2, "{:#?}", s.events);
+    assert_eq!(s.events[0].surface, Surface::WetAsphalt);
+    assert_eq!(s.events[1].surface, Surface::Snow);
+    assert!(s.events[1].start > ends[0] + 1.0);
+    for ev in &s.events {
+        assert!((ev.mass - 350.0).abs() < 0.02 * 350.0, "{ev:?}");
+    }
+    // The mass learnt in stop 1 carries into stop 2 (it does not restart from the guess).
+    assert!(s.events[1].mass_sd < 10.0, "{:?}", s.events[1]);
+}

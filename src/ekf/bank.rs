@@ -97,6 +97,10 @@ pub struct BankConfig {
     /// Moving NIS window (samples) and its two-sided normal quantile.
     pub nis_window: usize,
     pub nis_z: f64,
+    /// Not converged when the slip stays above `beyond_peak_factor` × the most probable
+    /// curve's peak slip for longer than `beyond_peak_s` while braking (not locked).
+    pub beyond_peak_factor: f64,
+    pub beyond_peak_s: f64,
     /// A braking event ends after the brake torque stays below `tb_gate` this long (s).
     pub event_gap_s: f64,
     pub core: CoreConfig,
@@ -159,6 +163,8 @@ impl Default for BankConfig {
             map_hysteresis: 0.9,
             nis_window: 100,
             nis_z: 2.576,
+            beyond_peak_factor: 1.25,
+            beyond_peak_s: 0.5,
             event_gap_s: 0.3,
             core: CoreConfig::default(),
         }
@@ -351,6 +357,7 @@ pub struct BankFilter {
     dz2: f64,
     q_torque: f64,
     excited_until: f64,
+    beyond_since: Option<f64>,
     standstill: bool,
     moving: usize,
     map: usize,
@@ -399,6 +406,7 @@ impl BankFilter {
             dz2: 2.0 * cfg.tb_sd.powi(2),
             q_torque: cfg.q_torque,
             excited_until: f64::NEG_INFINITY,
+            beyond_since: None,
             standstill: false,
             moving: 0,
             map: 0,
@@ -508,6 +516,43 @@ impl BankFilter {
     }
 
     /// Braking: the measured torque is clearly above its noise.
+    /// Start of a stop: every class gets the mixture's mass (the load is shared, a class
+    /// that was improbable in the last stop carries a meaningless one), its friction scale
+    /// goes back to the prior and the class probabilities to uniform.
+    fn resync(&mut self) {
+        let p = self.probabilities();
+        let phys: Vec<(Vector<N>, Matrix<N>)> = self
+            .members
+            .iter()
+            .map(|m| to_physical(&m.ekf.x, &m.ekf.p))
+            .collect();
+        let m_mix: f64 = phys.iter().zip(p).map(|((x, _), p)| p * x[M]).sum();
+        let v_mix: f64 = phys
+            .iter()
+            .zip(p)
+            .map(|((x, c), p)| p * (c[(M, M)] + (x[M] - m_mix).powi(2)))
+            .sum();
+        let s_var = self.cfg.s_sd.powi(2);
+        for (mb, (mut x, mut c)) in self.members.iter_mut().zip(phys) {
+            x[M] = m_mix;
+            x[S] = 1.0;
+            for i in 0..N {
+                for k in [M, S] {
+                    if i != k {
+                        c[(i, k)] = 0.0;
+                        c[(k, i)] = 0.0;
+                    }
+                }
+            }
+            c[(M, M)] = v_mix;
+            c[(S, S)] = s_var;
+            let (xi, pi) = from_physical(&x, &c);
+            mb.ekf.x = xi;
+            mb.ekf.p = floor_eigen(&pi, &mb.model.scales(), self.cfg.core.eig_floor);
+            mb.logp = (1.0 / K as f64).ln();
+        }
+    }
+
     fn braking(&self) -> bool {
         self.tb >= self.cfg.tb_gate.max(4.0 * self.cfg.tb_sd)
     }
@@ -633,7 +678,10 @@ impl BankFilter {
             // Evidence weight: full while the brake torque moves (the classes differ in their
             // transient response), `quiet_weight` in steady braking, where the classes
             // explain the data equally well and only the noise models differ.
-            let w_ev = if self.t <= self.excited_until {
+            let w_ev = if !braking {
+                // Free rolling or driving: the braking model says nothing about the road.
+                0.0
+            } else if self.t <= self.excited_until {
                 1.0
             } else {
                 cfg.quiet_weight
@@ -684,6 +732,10 @@ impl BankFilter {
     fn wheel_update(&mut self, t: f64, z: f64) -> Estimate {
         let gap = t - self.t;
         if !self.initialised || gap.is_nan() || gap > self.cfg.max_gap_s {
+            // A gap in the log ends any open braking event (at the last estimate).
+            if let Some(last) = self.last {
+                self.close_event(&last);
+            }
             self.t = t;
             self.init(z);
         } else {
@@ -737,7 +789,26 @@ impl BankFilter {
         self.update_map();
         self.monitor.push(nis);
         self.wheel_updates += 1;
-        let healthy = self.monitor.consistent();
+        // Plausibility: steady braking beyond the peak of the most probable curve is an
+        // unstable wheel mode; a filter that sits there for long has most likely converged to
+        // the wrong branch of a flat curve (seen on snow), so it is reported as not converged.
+        let mb = &self.members[self.map];
+        let (lam, _, _) = mb.model.slip(&mb.ekf.x);
+        let peak = mb.model.curve.peak_slip();
+        let beyond = self.braking()
+            && !self.standstill
+            && mb.ekf.x[V] > cfg.v_gate
+            && lam > cfg.beyond_peak_factor * peak
+            && lam < cfg.lock_slip;
+        if beyond {
+            self.beyond_since.get_or_insert(t);
+        } else {
+            self.beyond_since = None;
+        }
+        let implausible = self
+            .beyond_since
+            .is_some_and(|t0| t - t0 > cfg.beyond_peak_s);
+        let healthy = self.monitor.consistent() && !implausible;
         if !healthy {
             self.unhealthy += 1;
         }
@@ -808,6 +879,8 @@ impl BankFilter {
         let peak = self.peak_mu();
         match self.event.as_mut() {
             None if braking => {
+                // A new stop: the road may differ from the last one.
+                self.resync();
                 self.event = Some(OpenEvent {
                     start: e.t,
                     v_start: e.v,
