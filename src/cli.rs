@@ -23,6 +23,8 @@ pub enum Command {
     Simulate(commands::simulate::Args),
     /// Decode a CAN log with a DBC and estimate slip, friction, speed and mass.
     Estimate(Box<commands::estimate::Args>),
+    /// Monte Carlo validation of the estimator against the simulator.
+    Validate(commands::validate::Args),
 }
 
 #[cfg(test)]

@@ -2,6 +2,7 @@
 
 pub mod estimate;
 pub mod simulate;
+pub mod validate;
 
 use crate::cli::{Cli, Command};
 use crate::error::Result;
@@ -11,5 +12,6 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Simulate(a) => simulate::run(&a),
         Command::Estimate(a) => estimate::run(&a),
+        Command::Validate(a) => validate::run(&a),
     }
 }

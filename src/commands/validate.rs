@@ -1,0 +1,241 @@
+//! `canekf validate`: Monte Carlo validation of the estimator against the simulator.
+//!
+//! For every surface, N runs with independent sensor noise, an initial mass guess drawn
+//! uniformly within ±30 % of the truth and a true friction scale drawn from 0.9–1.1; the
+//! samples go straight into the filter (no CAN in between). Prints a table (or JSON) of mass
+//! RMSE / 95th percentile at 0.5, 1 and 2 s after brake onset and at the end, classification
+//! accuracy, μ/v/λ RMSE and the NEES/NIS pass fractions.
+
+use crate::ekf::bank::BankConfig;
+use crate::ekf::paper::PaperConfig;
+use crate::ekf::validate::{FilterChoice, MASS_TIMES, Metrics, RunSpec, evaluate, run_one};
+use crate::error::{Error, Result};
+use crate::sim::rng::Rng;
+use crate::sim::{SensorKind, SensorSpec};
+use crate::surface::Surface;
+use crate::vehicle::Vehicle;
+use std::path::PathBuf;
+
+const EXAMPLES: &str = "\
+Examples:
+  canekf validate --runs 50
+  canekf validate --runs 20 --surface snow --sensors wheel-speeds,brake,accel --json
+  canekf validate --filter paper --vehicle my-car.toml --seed 7
+  canekf validate --gain-error 5   # the plant brakes 5 % harder than the vehicle file says
+
+Times are counted from brake onset. Mass errors are in % of the true mass.";
+
+/// Which estimator to validate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FilterKind {
+    /// The multiple-model bank (road class unknown to the filter).
+    Bank,
+    /// The paper's 5-state filter, told the true road class.
+    Paper,
+}
+
+#[derive(clap::Args, Debug)]
+#[command(after_help = EXAMPLES)]
+pub struct Args {
+    /// Runs per surface.
+    #[arg(long, default_value_t = 50)]
+    pub runs: u64,
+    /// Seed of the run generator (noise, initial mass guess, friction scale).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Vehicle file (TOML): the simulator's truth and the filter's prior.
+    #[arg(long)]
+    pub vehicle: Option<PathBuf>,
+    /// Sensors, comma-separated (the default sensors at 100 Hz with their default noise;
+    /// vehicle-speed is sampled at 10 Hz).
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "wheel-speeds,brake"
+    )]
+    pub sensors: Vec<SensorKind>,
+    /// Surfaces to validate (default: all four), comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub surface: Vec<Surface>,
+    /// Estimator.
+    #[arg(long, value_enum, default_value = "bank")]
+    pub filter: FilterKind,
+    /// Let the bank switch road class within a stop (IMM).
+    #[arg(long)]
+    pub surface_changes: bool,
+    /// True brake gain above the vehicle file's, in % (tier B: model mismatch). With it the
+    /// filter keeps its default brake-calibration term in the mass σ.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub gain_error: f64,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The figures of one surface.
+#[derive(serde::Serialize)]
+struct Row {
+    surface: Surface,
+    #[serde(flatten)]
+    metrics: Metrics,
+}
+
+pub fn run(a: &Args) -> Result<()> {
+    if a.runs == 0 {
+        return Err(Error::input("--runs must be at least 1"));
+    }
+    if !a.gain_error.is_finite() || a.gain_error <= -100.0 {
+        return Err(Error::input(format!(
+            "--gain-error must be a percentage above -100, got {}",
+            a.gain_error
+        )));
+    }
+    if !a.sensors.contains(&SensorKind::WheelSpeeds) || !a.sensors.contains(&SensorKind::Brake) {
+        return Err(Error::input(
+            "--sensors must include wheel-speeds and brake (the filter needs ω and T_b)",
+        ));
+    }
+    let vehicle = Vehicle::load(a.vehicle.as_deref())?;
+    let surfaces = if a.surface.is_empty() {
+        Surface::ALL.to_vec()
+    } else {
+        a.surface.clone()
+    };
+    let sensors: Vec<SensorSpec> = a
+        .sensors
+        .iter()
+        .map(|&k| {
+            let s = SensorSpec::default_for(k);
+            if k == SensorKind::VehicleSpeed {
+                SensorSpec { rate_hz: 10.0, ..s }
+            } else {
+                s
+            }
+        })
+        .collect();
+    let gain_factor = 1.0 + a.gain_error / 100.0;
+    let filter = match a.filter {
+        FilterKind::Paper => FilterChoice::Paper(PaperConfig::default()),
+        FilterKind::Bank => {
+            let base = if gain_factor != 1.0 {
+                BankConfig::default()
+            } else {
+                BankConfig::tier_a()
+            };
+            FilterChoice::Bank(BankConfig {
+                imm: a.surface_changes,
+                ..base
+            })
+        }
+    };
+    let total = a.runs * surfaces.len() as u64;
+    let pb = indicatif::ProgressBar::new(total);
+    if !pb.is_hidden() {
+        pb.set_style(
+            indicatif::ProgressStyle::with_template("validate [{bar:40}] {pos}/{len} runs ({eta})")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+    }
+    let mut rng = Rng::new(a.seed);
+    let mut rows = Vec::new();
+    for &surface in &surfaces {
+        let mut results = Vec::with_capacity(a.runs as usize);
+        for _ in 0..a.runs {
+            let spec = RunSpec {
+                surface,
+                friction_scale: 0.9 + 0.2 * rng.uniform(),
+                mass_true: vehicle.mass_kg,
+                mass_guess: vehicle.mass_kg * (0.7 + 0.6 * rng.uniform()),
+                seed: rng.next_u64(),
+                sensors: sensors.clone(),
+                gain_factor,
+                filter,
+            };
+            results.push(run_one(&spec, &vehicle)?);
+            pb.inc(1);
+        }
+        rows.push(Row {
+            surface,
+            metrics: evaluate(&results),
+        });
+    }
+    pb.finish_and_clear();
+    if a.json {
+        let s = serde_json::to_string_pretty(&rows)
+            .map_err(|e| Error::Other(format!("cannot write JSON: {e}")))?;
+        println!("{s}");
+    } else {
+        print_table(a, &rows);
+    }
+    Ok(())
+}
+
+fn print_table(a: &Args, rows: &[Row]) {
+    let names: Vec<&str> = a
+        .sensors
+        .iter()
+        .map(|s| match s {
+            SensorKind::WheelSpeeds => "wheel-speeds",
+            SensorKind::Brake => "brake",
+            SensorKind::VehicleSpeed => "vehicle-speed",
+            SensorKind::Accel => "accel",
+        })
+        .collect();
+    println!(
+        "canekf validate: filter {:?}, {} runs per surface, seed {}, sensors {}{}",
+        a.filter,
+        a.runs,
+        a.seed,
+        names.join(","),
+        if a.gain_error != 0.0 {
+            format!(", brake gain {:+}%", a.gain_error)
+        } else {
+            String::new()
+        }
+    );
+    println!(
+        "{:<12} {:>22} {:>22} {:>22} {:>22} {:>6} {:>6} {:>6} {:>6} {:>7} {:>5} {:>5} {:>6}",
+        "surface",
+        format!("mass@{}s RMSE/p95 %", MASS_TIMES[0]),
+        format!("mass@{}s", MASS_TIMES[1]),
+        format!("mass@{}s", MASS_TIMES[2]),
+        "mass@end",
+        "cls.5",
+        "clsEnd",
+        "μ RMSE",
+        "v RMSE",
+        "λ RMSE",
+        "NEES",
+        "NIS",
+        "silent"
+    );
+    for r in rows {
+        let m = &r.metrics;
+        let mass = |k: usize| format!("{:.3} / {:.3}", m.mass_rmse_pct[k], m.mass_p95_pct[k]);
+        println!(
+            "{:<12} {:>22} {:>22} {:>22} {:>22} {:>6.3} {:>6.3} {:>6.4} {:>6.3} {:>7.4} {:>5.2} {:>5.2} {:>3}/{:<2}",
+            r.surface.name(),
+            mass(0),
+            mass(1),
+            mass(2),
+            mass(3),
+            m.class_ok_05,
+            m.class_ok_end,
+            m.mu_rmse,
+            m.v_rmse,
+            m.slip_rmse,
+            m.nees_pass,
+            m.nis_pass,
+            m.silent_failures,
+            m.over_3sigma,
+        );
+    }
+    println!(
+        "cls: fraction of runs with the right road class; NEES: fraction of instants (after \
+         0.2 s) with the run-averaged NEES of [ω, v, s, m] in its 95% χ² band (bank only); \
+         NIS: fraction of runs with their NIS mean in its 95% band; silent: runs with \
+         |e_m| > 3σ at the end not flagged by the health column / all runs with |e_m| > 3σ."
+    );
+}
