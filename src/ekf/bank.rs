@@ -159,7 +159,7 @@ impl Default for BankConfig {
             excitation_q: 100.0,
             excitation_hold_s: 0.3,
             imm: false,
-            sojourn_s: 1.5,
+            sojourn_s: 10.0,
             map_hysteresis: 0.9,
             nis_window: 100,
             nis_z: 2.576,
