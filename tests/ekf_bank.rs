@@ -324,3 +324,49 @@ fn long_log_with_two_stops_on_different_roads() {
     // The mass learnt in stop 1 carries into stop 2 (it does not restart from the guess).
     assert!(s.events[1].mass_sd < 10.0, "{:?}", s.events[1]);
 }
+
+#[test]
+fn driving_and_accelerating_segments_do_not_move_mass_or_lose_speed() {
+    // No brake torque; the wheel accelerates at 4.5 m/s² for 2 s, then cruises. Neither
+    // filter may change the mass, and both must keep v on rω (free rolling).
+    let vehicle = Vehicle::default();
+    let mut bank = BankFilter::new(&vehicle, &BankConfig::default());
+    let mut paper = PaperFilter::new(&vehicle, Surface::DryAsphalt, &PaperConfig::default());
+    let mut rng = ekf_common::Rng::new(4);
+    for k in 0..400 {
+        let t = k as f64 * 0.01;
+        let w = 30.0 + 15.0 * t.min(2.0);
+        let z = w + 0.2 * rng.normal();
+        let tb = 5.0 * rng.normal();
+        for f in [&mut bank as &mut dyn Estimator, &mut paper] {
+            f.step(&canekf::ekf::Measurement {
+                t,
+                kind: canekf::ekf::MeasKind::BrakeTorque,
+                value: tb,
+            });
+            let e = f
+                .step(&canekf::ekf::Measurement {
+                    t,
+                    kind: canekf::ekf::MeasKind::WheelSpeed,
+                    value: z,
+                })
+                .unwrap();
+            // Within 3σ of r·ω_meas (0.18 m/s): re-pinned whenever the wheel runs away.
+            assert!(
+                (e.v - 0.3 * w).abs() < 0.25,
+                "{} t {t}: v {} vs {}",
+                f.name(),
+                e.v,
+                0.3 * w
+            );
+            assert!(
+                (e.mass - 350.0).abs() < 1e-6,
+                "{} t {t}: mass {}",
+                f.name(),
+                e.mass
+            );
+            assert!(e.healthy, "{} t {t}", f.name());
+        }
+    }
+    assert!(bank.summary().events.is_empty());
+}

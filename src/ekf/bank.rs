@@ -49,6 +49,10 @@ pub struct BankConfig {
     /// Process noise spectral densities (unit²/s) of ω and v.
     pub q_omega: f64,
     pub q_v: f64,
+    /// Not braking, a wheel-speed NIS above this with the wheel faster than predicted re-pins
+    /// it to free rolling at the measured ω (a driven or accelerating wheel; a slower wheel
+    /// is more likely a brake onset whose torque sample has not arrived yet).
+    pub drive_nis: f64,
     /// Friction-scale and mass random walks while braking (within a stop) and otherwise
     /// (between stops: the road and the load may change).
     pub q_s_stop: f64,
@@ -137,6 +141,7 @@ impl Default for BankConfig {
             brake_gain_sd: 0.02,
             q_omega: 1e-3,
             q_v: 1e-5,
+            drive_nis: 9.0,
             q_s_stop: 1e-4_f64.powi(2),
             q_s_drive: 0.05_f64.powi(2),
             q_m_stop: 1e-6,
@@ -328,8 +333,9 @@ struct Member {
     ekf: Ekf<N>,
     /// log of the (unnormalised) class probability.
     logp: f64,
-    /// NIS of the last ω update.
+    /// NIS and innovation of the last ω update.
     nis: f64,
+    innov: f64,
 }
 
 /// An open braking event.
@@ -389,6 +395,7 @@ impl BankFilter {
                     ekf: Ekf::new(Vector::<N>::zeros(), Matrix::<N>::identity(), cfg.core),
                     logp: (1.0 / K as f64).ln(),
                     nis: 1.0,
+                    innov: 0.0,
                 }
             })
             .collect();
@@ -516,6 +523,32 @@ impl BankFilter {
     }
 
     /// Braking: the measured torque is clearly above its noise.
+    /// Not braking and the ω innovation is beyond `drive_nis` (a driven or accelerating wheel
+    /// the braking model cannot explain): ω is reset to the measurement (variance R) and the
+    /// wheel taken as free rolling, v = rω, in mean and covariance (the v row of P becomes
+    /// r × the ω row, plus a little v process noise).
+    fn pin_free_rolling(&mut self, z: f64) {
+        let r = self.r;
+        let q_v = self.cfg.q_v * 0.01;
+        let r_w = self.cfg.omega_sd.powi(2);
+        for mb in self.members.iter_mut() {
+            let e = &mut mb.ekf;
+            e.x[W] = z.max(0.0);
+            for c in 0..N {
+                e.p[(W, c)] = 0.0;
+                e.p[(c, W)] = 0.0;
+            }
+            e.p[(W, W)] = r_w;
+            e.x[V] = r * e.x[W];
+            let mut t = Matrix::<N>::identity();
+            t[(V, V)] = 0.0;
+            t[(V, W)] = r;
+            let mut p = t * e.p * t.transpose();
+            p[(V, V)] += q_v.max(1e-8);
+            e.p = floor_eigen(&p, &mb.model.scales(), self.cfg.core.eig_floor);
+        }
+    }
+
     /// Start of a stop: every class gets the mixture's mass (the load is shared, a class
     /// that was improbable in the last stop carries a meaningless one), its friction scale
     /// goes back to the prior and the class probabilities to uniform.
@@ -669,6 +702,7 @@ impl BankFilter {
             outs[k] = Some((out.innovation, out.s));
             if kind == MeasKind::WheelSpeed {
                 m.nis = out.nis;
+                m.innov = out.innovation;
             }
         }
         // Class likelihood with the innovation variance pooled over the classes: only the
@@ -786,8 +820,21 @@ impl BankFilter {
         } else {
             self.update_all(MeasKind::WheelSpeed, z, cfg.omega_sd.powi(2))
         };
+        if !self.standstill
+            && !self.braking()
+            && nis > cfg.drive_nis
+            && self.members[self.map].innov > 0.0
+        {
+            // Not braking and the wheel does something the braking model cannot explain
+            // (driven, accelerating): take the measured ω and free rolling.
+            self.pin_free_rolling(z);
+        }
         self.update_map();
-        self.monitor.push(nis);
+        // Consistency is judged on braking samples: while coasting or driving the filter
+        // follows ω loosely on purpose (q_omega_drive) and its NIS is small by design.
+        if self.braking() && !self.standstill {
+            self.monitor.push(nis);
+        }
         self.wheel_updates += 1;
         // Plausibility: steady braking beyond the peak of the most probable curve is an
         // unstable wheel mode; a filter that sits there for long has most likely converged to

@@ -33,6 +33,9 @@ pub struct PaperConfig {
     pub q_omega: f64,
     pub q_v: f64,
     pub q_slip: f64,
+    /// Not braking, a wheel-speed NIS above this with the wheel faster than predicted re-pins
+    /// it to free rolling at the measured ω (a driven or accelerating wheel).
+    pub drive_nis: f64,
     pub q_mu: f64,
     pub q_mass: f64,
     /// Brake-torque measurement noise σ_T (N·m), entering as input noise.
@@ -67,6 +70,7 @@ impl Default for PaperConfig {
             q_omega: 0.5_f64.powi(2),
             q_v: 0.02_f64.powi(2),
             q_slip: 1e-10,
+            drive_nis: 9.0,
             q_mu: 1e-10,
             q_mass: 1e-6,
             tb_sd: 5.0,
@@ -404,12 +408,30 @@ impl PaperFilter {
             }
             let out = e.update_scalar(&model, z, zhat, &h, r2, &mask);
             let (mut x, mut p) = (e.x, e.p);
+            if self.tb < cfg.tb_gate && out.nis > cfg.drive_nis && out.innovation > 0.0 {
+                // Not braking and unexplained by the braking model (driven wheel): the
+                // measured ω and free rolling, v = rω (see the bank's pin_free_rolling).
+                x[W] = z.max(0.0);
+                for c in 0..5 {
+                    p[(W, c)] = 0.0;
+                    p[(c, W)] = 0.0;
+                }
+                p[(W, W)] = r2;
+                x[V] = model.r * x[W];
+                let mut t = Matrix::<5>::identity();
+                t[(V, V)] = 0.0;
+                t[(V, W)] = model.r;
+                p = t * p * t.transpose();
+                p[(V, V)] += (cfg.q_v * 0.01).max(1e-8);
+            }
             model.project(&mut x, &mut p);
             e.x = x;
             e.p = super::core::floor_eigen(&p, &model.scales(), cfg.core.eig_floor);
             nis = out.nis;
         }
-        self.monitor.push(nis);
+        if self.tb >= cfg.tb_gate && !self.standstill {
+            self.monitor.push(nis);
+        }
         self.wheel_updates += 1;
         let healthy = self.monitor.consistent();
         if !healthy {
