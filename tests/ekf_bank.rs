@@ -370,3 +370,28 @@ fn driving_and_accelerating_segments_do_not_move_mass_or_lose_speed() {
     }
     assert!(bank.summary().events.is_empty());
 }
+
+#[test]
+fn a_gap_in_the_log_reinitialises_instead_of_integrating_across_it() {
+    let vehicle = Vehicle::default();
+    let mut bank = BankFilter::new(&vehicle, &BankConfig::default());
+    let mut paper = PaperFilter::new(&vehicle, Surface::DryAsphalt, &PaperConfig::default());
+    let mk = |t, kind, value| canekf::ekf::Measurement { t, kind, value };
+    use canekf::ekf::MeasKind::{BrakeTorque, WheelSpeed};
+    for f in [&mut bank as &mut dyn Estimator, &mut paper] {
+        for k in 0..50 {
+            let t = k as f64 * 0.01;
+            f.step(&mk(t, BrakeTorque, 0.0));
+            f.step(&mk(t, WheelSpeed, 80.0));
+        }
+        // 100 s later: a torque sample first (it must not be integrated over 100 s), then ω.
+        f.step(&mk(100.0, BrakeTorque, 800.0));
+        let e = f.step(&mk(100.0, WheelSpeed, 40.0)).unwrap();
+        assert!((e.v - 12.0).abs() < 0.5, "{}: v {}", f.name(), e.v);
+        assert!(
+            e.mass.is_finite() && (e.mass - 350.0).abs() < 1.0,
+            "{}: {e:?}",
+            f.name()
+        );
+    }
+}

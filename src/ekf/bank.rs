@@ -364,6 +364,7 @@ pub struct BankFilter {
     q_torque: f64,
     excited_until: f64,
     beyond_since: Option<f64>,
+    stale: bool,
     standstill: bool,
     moving: usize,
     map: usize,
@@ -414,6 +415,7 @@ impl BankFilter {
             q_torque: cfg.q_torque,
             excited_until: f64::NEG_INFINITY,
             beyond_since: None,
+            stale: false,
             standstill: false,
             moving: 0,
             map: 0,
@@ -650,6 +652,11 @@ impl BankFilter {
         if !self.initialised {
             return;
         }
+        if dt > self.cfg.max_gap_s {
+            // A gap in the log: do not integrate across it; the next wheel speed re-initialises.
+            self.stale = true;
+            return;
+        }
         let cfg = self.cfg;
         if self.standstill {
             for m in self.members.iter_mut() {
@@ -765,7 +772,8 @@ impl BankFilter {
 
     fn wheel_update(&mut self, t: f64, z: f64) -> Estimate {
         let gap = t - self.t;
-        if !self.initialised || gap.is_nan() || gap > self.cfg.max_gap_s {
+        if !self.initialised || self.stale || gap.is_nan() || gap > self.cfg.max_gap_s {
+            self.stale = false;
             // A gap in the log ends any open braking event (at the last estimate).
             if let Some(last) = self.last {
                 self.close_event(&last);
@@ -999,7 +1007,7 @@ impl Estimator for BankFilter {
                 if self.tb_jump > 0.0 || self.q_torque > cfg.q_torque + cfg.excitation_q {
                     self.excited_until = m.t + cfg.excitation_hold_s;
                 }
-                if self.initialised {
+                if self.initialised && !self.stale {
                     for mb in self.members.iter_mut() {
                         mb.ekf.p[(T, T)] += self.tb_jump.powi(2);
                     }
@@ -1015,14 +1023,18 @@ impl Estimator for BankFilter {
             MeasKind::VehicleSpeed => {
                 if self.initialised && !self.standstill {
                     self.predict_to(m.t);
-                    self.update_all(MeasKind::VehicleSpeed, m.value, cfg.vref_sd.powi(2));
+                    if !self.stale {
+                        self.update_all(MeasKind::VehicleSpeed, m.value, cfg.vref_sd.powi(2));
+                    }
                 }
                 None
             }
             MeasKind::Accel => {
                 if self.initialised {
                     self.predict_to(m.t);
-                    self.update_all(MeasKind::Accel, m.value, cfg.ax_sd.powi(2));
+                    if !self.stale {
+                        self.update_all(MeasKind::Accel, m.value, cfg.ax_sd.powi(2));
+                    }
                 }
                 None
             }

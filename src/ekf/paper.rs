@@ -254,6 +254,7 @@ pub struct PaperFilter {
     dtb: f64,
     standstill: bool,
     moving: usize,
+    stale: bool,
     monitor: NisMonitor,
     wheel_updates: usize,
     unhealthy: usize,
@@ -284,6 +285,7 @@ impl PaperFilter {
             dtb: 0.0,
             standstill: false,
             moving: 0,
+            stale: false,
             monitor: NisMonitor::new(cfg.nis_window, cfg.nis_z),
             wheel_updates: 0,
             unhealthy: 0,
@@ -328,6 +330,11 @@ impl PaperFilter {
             return;
         }
         self.t = t;
+        if dt > self.cfg.max_gap_s {
+            // A gap in the log: do not integrate across it; the next wheel speed re-initialises.
+            self.stale = true;
+            return;
+        }
         let standstill = self.standstill;
         let (model, tb) = (self.model, self.tb);
         if let Some(e) = self.ekf.as_mut() {
@@ -351,7 +358,8 @@ impl PaperFilter {
 
     fn wheel_update(&mut self, t: f64, z: f64) -> Estimate {
         let gap = t - self.t;
-        if self.ekf.is_none() || gap.is_nan() || gap > self.cfg.max_gap_s {
+        if self.ekf.is_none() || self.stale || gap.is_nan() || gap > self.cfg.max_gap_s {
+            self.stale = false;
             self.t = t;
             self.init(z);
         } else {
