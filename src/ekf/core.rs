@@ -170,7 +170,25 @@ pub struct Ekf<const N: usize> {
     pub bad_predictions: usize,
     /// Scalar updates accepted.
     pub updates: usize,
+    /// When `Some`, every prediction is recorded for Rauch–Tung–Striebel smoothing ([`rts`]).
+    pub history: Option<Vec<Record<N>>>,
     consecutive_rejects: usize,
+}
+
+/// One entry of the forward pass kept for smoothing.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Record<const N: usize> {
+    /// A prediction from (x0, P0) to (x1, P1) with transition Φ.
+    Predict {
+        x0: Vector<N>,
+        p0: Matrix<N>,
+        x1: Vector<N>,
+        p1: Matrix<N>,
+        phi: Matrix<N>,
+    },
+    /// The state was changed outside the filter equations (re-initialisation, standstill,
+    /// mixing); this is the filtered state just before. No information is smoothed across it.
+    Break { x: Vector<N>, p: Matrix<N> },
 }
 
 impl<const N: usize> Ekf<N> {
@@ -182,7 +200,37 @@ impl<const N: usize> Ekf<N> {
             rejected: 0,
             bad_predictions: 0,
             updates: 0,
+            history: None,
             consecutive_rejects: 0,
+        }
+    }
+
+    /// Start recording the forward pass for smoothing.
+    pub fn record_history(&mut self) {
+        if self.history.is_none() {
+            self.history = Some(Vec::new());
+        }
+    }
+
+    /// Number of records so far (a mark for [`rts`]).
+    pub fn history_len(&self) -> usize {
+        self.history.as_ref().map_or(0, Vec::len)
+    }
+
+    /// Add process noise right after a prediction (e.g. input noise); the recorded
+    /// prediction's P1 includes it, so smoothing stays consistent.
+    pub fn add_process_noise(&mut self, q: &Matrix<N>) {
+        self.p = symmetrize(&(self.p + q));
+        if let Some(Record::Predict { p1, .. }) = self.history.as_mut().and_then(|h| h.last_mut()) {
+            *p1 = self.p;
+        }
+    }
+
+    /// Call before changing `x`/`p` outside predict/update.
+    pub fn mark_break(&mut self) {
+        let (x, p) = (self.x, self.p);
+        if let Some(h) = self.history.as_mut() {
+            h.push(Record::Break { x, p });
         }
     }
 
@@ -218,8 +266,18 @@ impl<const N: usize> Ekf<N> {
             remaining -= h;
         }
         if x.iter().all(|v| v.is_finite()) && p.iter().all(|v| v.is_finite()) {
+            let (x0, p0) = (self.x, self.p);
             self.x = x;
             self.p = floor_eigen(&p, &model.scales(), self.cfg.eig_floor);
+            if let Some(h) = self.history.as_mut() {
+                h.push(Record::Predict {
+                    x0,
+                    p0,
+                    x1: self.x,
+                    p1: self.p,
+                    phi,
+                });
+            }
             phi
         } else {
             self.bad_predictions += 1;
@@ -273,6 +331,59 @@ impl<const N: usize> Ekf<N> {
         }
         out
     }
+}
+
+/// Rauch–Tung–Striebel smoothing of a recorded forward pass. `end` is the final filtered
+/// (x, P); `marks` are history lengths (ascending) at which the smoothed state is wanted (the
+/// value of [`Ekf::history_len`] when that estimate was output). Returns one (x, P) per mark.
+///
+/// Per prediction: C = P0 Φᵀ P1⁻¹ (by Cholesky), x_s ← x0 + C (x_s − x1),
+/// P_s ← P0 + C (P_s − P1) Cᵀ (symmetrised). At a [`Record::Break`] the smoothed state restarts
+/// from the filtered one; so does a prediction whose P1 is not positive definite.
+pub fn rts<const N: usize>(
+    history: &[Record<N>],
+    end: (Vector<N>, Matrix<N>),
+    marks: &[usize],
+) -> Vec<(Vector<N>, Matrix<N>)> {
+    let mut out = vec![end; marks.len()];
+    let (mut xs, mut ps) = end;
+    let mut m = marks.len();
+    let mut j = history.len();
+    loop {
+        while m > 0 && marks[m - 1] >= j {
+            m -= 1;
+            out[m] = (xs, ps);
+        }
+        if j == 0 || m == 0 {
+            break;
+        }
+        j -= 1;
+        match &history[j] {
+            Record::Break { x, p } => {
+                xs = *x;
+                ps = *p;
+            }
+            Record::Predict {
+                x0,
+                p0,
+                x1,
+                p1,
+                phi,
+            } => match p1.cholesky() {
+                Some(ch) => {
+                    let ct = ch.solve(&(phi * p0));
+                    let c = ct.transpose();
+                    xs = x0 + c * (xs - x1);
+                    ps = symmetrize(&(p0 + c * (ps - p1) * ct));
+                }
+                None => {
+                    xs = *x0;
+                    ps = *p0;
+                }
+            },
+        }
+    }
+    out
 }
 
 /// Eigenvalue floor in scaled coordinates: with D = diag(scales), raise every eigenvalue of

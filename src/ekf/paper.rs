@@ -255,6 +255,8 @@ pub struct PaperFilter {
     standstill: bool,
     moving: usize,
     stale: bool,
+    smoothing: bool,
+    marks: Vec<(usize, Estimate)>,
     monitor: NisMonitor,
     wheel_updates: usize,
     unhealthy: usize,
@@ -286,6 +288,8 @@ impl PaperFilter {
             standstill: false,
             moving: 0,
             stale: false,
+            smoothing: false,
+            marks: Vec::new(),
             monitor: NisMonitor::new(cfg.nis_window, cfg.nis_z),
             wheel_updates: 0,
             unhealthy: 0,
@@ -313,13 +317,20 @@ impl PaperFilter {
         p[(V, V)] = self.cfg.v0_sd.powi(2);
         p[(M, M)] = pm;
         self.model.project(&mut x, &mut p);
-        let (rej, upd) = match &self.ekf {
-            Some(e) => (e.rejected, e.updates),
-            None => (0, 0),
+        let (rej, upd, hist) = match self.ekf.as_mut() {
+            Some(e) => {
+                e.mark_break();
+                (e.rejected, e.updates, e.history.take())
+            }
+            None => (0, 0, None),
         };
         let mut e = Ekf::new(x, p, self.cfg.core);
         e.rejected = rej;
         e.updates = upd;
+        e.history = hist;
+        if self.smoothing {
+            e.record_history();
+        }
         self.ekf = Some(e);
         self.monitor.reset();
     }
@@ -340,8 +351,11 @@ impl PaperFilter {
         if let Some(e) = self.ekf.as_mut() {
             if standstill {
                 // Frozen: the car stands, only the motion states' uncertainty grows.
-                e.p[(W, W)] += model.q[W] * dt;
-                e.p[(V, V)] += model.q[V] * dt;
+                let mut q = Matrix::<5>::zeros();
+                q[(W, W)] = model.q[W] * dt;
+                q[(V, V)] = model.q[V] * dt;
+                e.mark_break();
+                e.p += q;
             } else {
                 e.predict(&model, &tb, dt);
                 // Input uncertainty: the held torque differs from the true one by the sensor
@@ -351,7 +365,7 @@ impl PaperFilter {
                 let (lam, lw, _) = model_slip(&model, &e.x);
                 let bw = -dt / model.j;
                 let b = Vector::<5>::from([bw, 0.0, lw * bw, model.curve.dmu(lam) * lw * bw, 0.0]);
-                e.p += b * b.transpose() * var_t;
+                e.add_process_noise(&(b * b.transpose() * var_t));
             }
         }
     }
@@ -393,6 +407,7 @@ impl PaperFilter {
         let nis;
         if self.standstill {
             // x = [0, 0, 0, 0, m]: the mass and its variance are frozen.
+            e.mark_break();
             e.x[W] = 0.0;
             e.x[V] = 0.0;
             e.x[L] = 0.0;
@@ -417,6 +432,7 @@ impl PaperFilter {
             let out = e.update_scalar(&model, z, zhat, &h, r2, &mask);
             let (mut x, mut p) = (e.x, e.p);
             if self.tb < cfg.tb_gate && out.nis > cfg.drive_nis && out.innovation > 0.0 {
+                e.mark_break();
                 // Not braking and unexplained by the braking model (driven wheel): the
                 // measured ω and free rolling, v = rω (see the bank's pin_free_rolling).
                 x[W] = z.max(0.0);
@@ -446,6 +462,7 @@ impl PaperFilter {
             self.unhealthy += 1;
         }
         let e = self.ekf.as_ref().expect("initialised above");
+        let mark = e.history_len();
         let sd = |i: usize| e.p[(i, i)].max(0.0).sqrt();
         let mut p_surface = [0.0; 4];
         for (k, s) in Surface::ALL.iter().enumerate() {
@@ -470,7 +487,57 @@ impl PaperFilter {
             nis: if nis.is_finite() { nis } else { 1e6 },
             healthy,
         };
-        sanitize(est, self.last.as_ref())
+        let est = sanitize(est, self.last.as_ref());
+        if self.smoothing {
+            self.marks.push((mark, est));
+        }
+        est
+    }
+
+    /// Keep the forward pass so that [`PaperFilter::smoothed`] can run a Rauch–Tung–Striebel
+    /// smoother over it (offline logs, `--smooth`). Call before the first measurement.
+    pub fn enable_smoothing(&mut self) {
+        self.smoothing = true;
+        if let Some(e) = self.ekf.as_mut() {
+            e.record_history();
+        }
+    }
+
+    /// The track so far, smoothed (one estimate per wheel-speed measurement, as from `step`):
+    /// ω, v, m and their σ from the RTS pass; λ, μ re-derived from the smoothed ω, v. NIS and
+    /// health are the forward pass's. Empty unless [`PaperFilter::enable_smoothing`] was called.
+    pub fn smoothed(&self) -> Vec<Estimate> {
+        let (Some(e), true) = (self.ekf.as_ref(), self.smoothing) else {
+            return Vec::new();
+        };
+        let hist = e.history.as_deref().unwrap_or(&[]);
+        let marks: Vec<usize> = self.marks.iter().map(|(m, _)| *m).collect();
+        let sm = super::core::rts(hist, (e.x, e.p), &marks);
+        self.marks
+            .iter()
+            .zip(sm)
+            .map(|((_, f), (mut x, mut p))| {
+                self.model.constrain(&mut x);
+                self.model.project(&mut x, &mut p);
+                let sd = |i: usize| p[(i, i)].max(0.0).sqrt();
+                sanitize(
+                    Estimate {
+                        omega: x[W],
+                        v: x[V],
+                        slip: x[L],
+                        mu: x[MU],
+                        mass: x[M],
+                        omega_sd: sd(W),
+                        v_sd: sd(V),
+                        slip_sd: sd(L),
+                        mu_sd: sd(MU),
+                        mass_sd: sd(M),
+                        ..*f
+                    },
+                    Some(f),
+                )
+            })
+            .collect()
     }
 }
 

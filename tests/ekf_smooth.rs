@@ -1,0 +1,167 @@
+//! Rauch–Tung–Striebel smoothing: the core against a textbook RTS, the paper filter on a
+//! simulated stop.
+
+mod ekf_common;
+
+use canekf::ekf::core::{CoreConfig, Ekf, Matrix, Model, Row, Vector, rts};
+use canekf::ekf::paper::{PaperConfig, PaperFilter};
+use canekf::ekf::{Estimator, MeasKind, simfeed};
+use canekf::sim::{self, SimConfig};
+use canekf::surface::Surface;
+use canekf::vehicle::Vehicle;
+use ekf_common::Rng;
+
+struct Cv {
+    q: f64,
+}
+
+impl Model<2> for Cv {
+    type Input = ();
+    fn f(&self, x: &Vector<2>, _: &()) -> Vector<2> {
+        Vector::<2>::new(x[1], 0.0)
+    }
+    fn jacobian(&self, _: &Vector<2>, _: &()) -> Matrix<2> {
+        Matrix::<2>::new(0.0, 1.0, 0.0, 0.0)
+    }
+    fn q_c(&self, _: &Vector<2>) -> Matrix<2> {
+        Matrix::<2>::new(0.0, 0.0, 0.0, self.q)
+    }
+    fn observe(&self, x: &Vector<2>, kind: MeasKind) -> Option<(f64, Row<2>)> {
+        (kind == MeasKind::WheelSpeed).then(|| (x[0], Row::<2>::new(1.0, 0.0)))
+    }
+}
+
+#[test]
+fn rts_equals_the_textbook_smoother_on_a_linear_model() {
+    let (q, r, dt): (f64, f64, f64) = (0.3, 0.5, 0.1);
+    let model = Cv { q };
+    let x0 = Vector::<2>::new(0.0, 1.0);
+    let p0 = Matrix::<2>::new(4.0, 0.0, 0.0, 1.0);
+    let mut ekf = Ekf::new(
+        x0,
+        p0,
+        CoreConfig {
+            max_substep: 1.0,
+            nis_gate: 1e9,
+            ..CoreConfig::default()
+        },
+    );
+    ekf.record_history();
+    let phi = Matrix::<2>::new(1.0, dt, 0.0, 1.0);
+    let qd = Matrix::<2>::new(dt.powi(3) / 3.0, dt * dt / 2.0, dt * dt / 2.0, dt) * q;
+    let h = Row::<2>::new(1.0, 0.0);
+    let mut rng = Rng::new(8);
+    let mut truth = Vector::<2>::new(0.5, 1.2);
+    // Textbook forward pass, storing filtered and predicted moments.
+    let (mut x, mut p) = (x0, p0);
+    let mut filt = Vec::new();
+    let mut pred = Vec::new();
+    let mut marks = Vec::new();
+    for _ in 0..100 {
+        truth = phi * truth;
+        let z = truth[0] + r.sqrt() * rng.normal();
+        let xp = phi * x;
+        let pp = phi * p * phi.transpose() + qd;
+        pred.push((xp, pp));
+        let s = (h * pp * h.transpose())[(0, 0)] + r;
+        let k = pp * h.transpose() / s;
+        x = xp + k * (z - xp[0]);
+        p = (Matrix::<2>::identity() - k * h) * pp;
+        filt.push((x, p));
+        ekf.predict(&model, &(), dt);
+        ekf.update_scalar(&model, z, ekf.x[0], &h, r, &Vector::<2>::repeat(1.0));
+        marks.push(ekf.history_len());
+    }
+    // Textbook backward pass.
+    let n = filt.len();
+    let mut sm = filt.clone();
+    for k in (0..n - 1).rev() {
+        let (xf, pf) = filt[k];
+        let (xp, pp) = pred[k + 1];
+        let c = pf * phi.transpose() * pp.try_inverse().unwrap();
+        let (xs1, ps1) = sm[k + 1];
+        sm[k] = (xf + c * (xs1 - xp), pf + c * (ps1 - pp) * c.transpose());
+    }
+    let got = rts(ekf.history.as_deref().unwrap(), (ekf.x, ekf.p), &marks);
+    assert_eq!(got.len(), n);
+    for k in 0..n {
+        assert!((got[k].0 - sm[k].0).amax() < 1e-9, "x[{k}]");
+        assert!((got[k].1 - sm[k].1).amax() < 1e-9, "P[{k}]");
+        // Smoothing never increases the covariance (Loewner order, checked on the diagonal
+        // and by Cholesky of the difference plus a tiny tolerance).
+        let d = filt[k].1 - got[k].1 + Matrix::<2>::identity() * 1e-12;
+        assert!(d.cholesky().is_some(), "P_s ⪯ P_f at {k}");
+    }
+}
+
+#[test]
+fn smoothed_paper_track_is_closer_to_the_truth() {
+    let surface = Surface::WetAsphalt;
+    let cfg = SimConfig {
+        seed: 5,
+        ..SimConfig::for_surface(surface)
+    };
+    let vehicle = Vehicle {
+        mass_kg: 420.0,
+        ..Vehicle::default()
+    };
+    let mut f = PaperFilter::new(&vehicle, surface, &PaperConfig::default());
+    f.enable_smoothing();
+    let mut filtered = Vec::new();
+    let mut truth = Vec::new();
+    sim::run(
+        &cfg,
+        &Vehicle::default(),
+        &mut |s| {
+            if let Some(e) = f.step(&simfeed::measurement(s)) {
+                filtered.push(e);
+            }
+        },
+        &mut |t| truth.push(*t),
+    )
+    .unwrap();
+    let smoothed = f.smoothed();
+    assert_eq!(smoothed.len(), filtered.len());
+    let (mut ef, mut es, mut n) = (0.0, 0.0, 0);
+    for ((a, b), t) in filtered.iter().zip(&smoothed).zip(&truth) {
+        assert_eq!(a.t, b.t);
+        for v in [b.omega, b.v, b.slip, b.mu, b.mass, b.v_sd, b.mass_sd] {
+            assert!(v.is_finite(), "{b:?}");
+        }
+        // P_s ⪯ P_f. The mass gate makes the forward pass a Schmidt (consider) filter, for
+        // which RTS is not exactly optimal: allow 1e-4 relative (measured 1.3e-5 at 3 m/s).
+        assert!(
+            b.v_sd <= a.v_sd * (1.0 + 1e-4) + 1e-9,
+            "σ_v grew at t {}",
+            a.t
+        );
+        assert!(
+            b.mass_sd <= a.mass_sd * (1.0 + 1e-4) + 1e-9,
+            "σ_m grew at t {}: {} vs {}",
+            a.t,
+            b.mass_sd,
+            a.mass_sd
+        );
+        if t.t > cfg.brake_onset_s && t.v > 3.0 {
+            ef += (a.v - t.v).powi(2);
+            es += (b.v - t.v).powi(2);
+            n += 1;
+        }
+    }
+    let (ef, es) = ((ef / n as f64).sqrt(), (es / n as f64).sqrt());
+    eprintln!("v RMSE filtered {ef:.4} smoothed {es:.4} m/s");
+    assert!(es < ef, "smoothed {es} vs filtered {ef}");
+    // The mass barely changes within the stop (q_m ≈ 0): smoothed mass ≈ the final estimate
+    // over the braking part.
+    let last = filtered.last().unwrap().mass;
+    for (b, t) in smoothed.iter().zip(&truth) {
+        if t.t > cfg.brake_onset_s + 0.05 {
+            assert!(
+                (b.mass - last).abs() < 0.01 * last,
+                "t {}: {} vs {last}",
+                b.t,
+                b.mass
+            );
+        }
+    }
+}
