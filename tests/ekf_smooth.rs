@@ -165,3 +165,60 @@ fn smoothed_paper_track_is_closer_to_the_truth() {
         }
     }
 }
+
+#[test]
+fn smoothed_bank_track_is_closer_to_the_truth() {
+    use canekf::ekf::bank::{BankConfig, BankFilter};
+    for surface in [Surface::DryAsphalt, Surface::Snow] {
+        let cfg = SimConfig {
+            seed: 6,
+            ..SimConfig::for_surface(surface)
+        };
+        let vehicle = Vehicle {
+            mass_kg: 280.0,
+            ..Vehicle::default()
+        };
+        let mut f = BankFilter::new(&vehicle, &BankConfig::tier_a());
+        f.enable_smoothing();
+        let mut filtered = Vec::new();
+        let mut truth = Vec::new();
+        sim::run(
+            &cfg,
+            &Vehicle::default(),
+            &mut |s| {
+                if let Some(e) = f.step(&simfeed::measurement(s)) {
+                    filtered.push(e);
+                }
+            },
+            &mut |t| truth.push(*t),
+        )
+        .unwrap();
+        let smoothed = f.smoothed();
+        assert_eq!(smoothed.len(), filtered.len());
+        let (mut vf, mut vs, mut mf, mut ms, mut n) = (0.0, 0.0, 0.0, 0.0, 0);
+        for ((a, b), t) in filtered.iter().zip(&smoothed).zip(&truth) {
+            assert_eq!(a.t, b.t);
+            for v in [b.omega, b.v, b.slip, b.mu, b.mass, b.v_sd, b.mass_sd] {
+                assert!(v.is_finite(), "{b:?}");
+            }
+            if t.t > cfg.brake_onset_s + 0.1 && t.v > 3.0 {
+                vf += (a.v - t.v).powi(2);
+                vs += (b.v - t.v).powi(2);
+                mf += (a.mass - 350.0).powi(2);
+                ms += (b.mass - 350.0).powi(2);
+                n += 1;
+            }
+        }
+        let r = |x: f64| (x / n as f64).sqrt();
+        eprintln!(
+            "{surface}: v RMSE {:.4} → {:.4} m/s, mass RMSE {:.2} → {:.2} kg",
+            r(vf),
+            r(vs),
+            r(mf),
+            r(ms)
+        );
+        // Smoothing spreads the end-of-stop mass over the stop and cleans up v.
+        assert!(r(ms) < 0.5 * r(mf), "{surface}");
+        assert!(r(vs) <= r(vf), "{surface}");
+    }
+}

@@ -9,7 +9,7 @@
 //! (the input, carried as a random-walk state so that its sensor noise is filtered rather than
 //! integrated into ω). See docs/ESTIMATOR.md.
 
-use super::core::{CoreConfig, Ekf, Matrix, Model, NisMonitor, Row, Vector, floor_eigen};
+use super::core::{CoreConfig, Ekf, Matrix, Model, NisMonitor, Row, Vector, floor_eigen, rts};
 use super::paper::sanitize;
 use super::quarter::{G, slip};
 use super::{BrakeEvent, Estimate, Estimator, MeasKind, Measurement, Summary};
@@ -365,6 +365,9 @@ pub struct BankFilter {
     excited_until: f64,
     beyond_since: Option<f64>,
     stale: bool,
+    smoothing: bool,
+    marks: Vec<([usize; K], Estimate, [f64; 4])>,
+    event_p: Vec<(f64, f64, [f64; 4])>,
     standstill: bool,
     moving: usize,
     map: usize,
@@ -416,6 +419,9 @@ impl BankFilter {
             excited_until: f64::NEG_INFINITY,
             beyond_since: None,
             stale: false,
+            smoothing: false,
+            marks: Vec::new(),
+            event_p: Vec::new(),
             standstill: false,
             moving: 0,
             map: 0,
@@ -516,9 +522,12 @@ impl BankFilter {
             ]));
             let (x, p) = from_physical(&x, &p);
             let (rej, upd) = (m.ekf.rejected, m.ekf.updates);
+            m.ekf.mark_break();
+            let hist = m.ekf.history.take();
             m.ekf = Ekf::new(x, p, cfg.core);
             m.ekf.rejected = rej;
             m.ekf.updates = upd;
+            m.ekf.history = hist;
         }
         self.initialised = true;
         self.monitor.reset();
@@ -535,6 +544,7 @@ impl BankFilter {
         let r_w = self.cfg.omega_sd.powi(2);
         for mb in self.members.iter_mut() {
             let e = &mut mb.ekf;
+            e.mark_break();
             e.x[W] = z.max(0.0);
             for c in 0..N {
                 e.p[(W, c)] = 0.0;
@@ -582,6 +592,7 @@ impl BankFilter {
             c[(M, M)] = v_mix;
             c[(S, S)] = s_var;
             let (xi, pi) = from_physical(&x, &c);
+            mb.ekf.mark_break();
             mb.ekf.x = xi;
             mb.ekf.p = floor_eigen(&pi, &mb.model.scales(), self.cfg.core.eig_floor);
             mb.logp = (1.0 / K as f64).ln();
@@ -635,6 +646,7 @@ impl BankFilter {
             }
             let (x0, p0) = from_physical(&x0, &p0);
             let m = &mut self.members[j];
+            m.ekf.mark_break();
             m.ekf.x = x0;
             m.ekf.p = floor_eigen(&p0, &m.model.scales(), self.cfg.core.eig_floor);
         }
@@ -660,6 +672,7 @@ impl BankFilter {
         let cfg = self.cfg;
         if self.standstill {
             for m in self.members.iter_mut() {
+                m.ekf.mark_break();
                 m.ekf.p[(W, W)] += cfg.q_omega * dt;
                 m.ekf.p[(V, V)] += cfg.q_v * dt;
                 m.ekf.p[(B, B)] += cfg.q_bias * dt;
@@ -676,7 +689,10 @@ impl BankFilter {
         for m in self.members.iter_mut() {
             m.model.q = cfg.q(braking);
             m.model.q[T] = self.q_torque;
-            m.ekf.p[(T, T)] += ramp;
+            if ramp > 0.0 {
+                m.ekf.mark_break();
+                m.ekf.p[(T, T)] += ramp;
+            }
             m.ekf.predict(&m.model, &(), dt);
         }
     }
@@ -811,6 +827,7 @@ impl BankFilter {
             self.moving = 0;
             for m in self.members.iter_mut() {
                 let e = &mut m.ekf;
+                e.mark_break();
                 e.x[W] = 0.0;
                 e.x[V] = 0.0;
                 for i in [W, V] {
@@ -869,18 +886,47 @@ impl BankFilter {
         }
         let est = sanitize(self.estimate(t, nis, healthy), self.last.as_ref());
         self.track_event(&est);
+        if self.smoothing {
+            let mut mk = [0; K];
+            for (o, m) in mk.iter_mut().zip(&self.members) {
+                *o = m.ekf.history_len();
+            }
+            self.marks.push((mk, est, est.p_surface));
+        }
         est
     }
 
     /// Mixture output: probability-weighted means, variances with the spread of the means.
     fn estimate(&self, t: f64, nis: f64, healthy: bool) -> Estimate {
         let p = self.probabilities();
-        // Per member: [ω, v, λ, μ, m] and their variances.
+        let states: Vec<(Vector<N>, Matrix<N>)> =
+            self.members.iter().map(|m| (m.ekf.x, m.ekf.p)).collect();
+        let (mean, var) = self.mixture(&states, &p);
+        Estimate {
+            t,
+            omega: mean[0],
+            v: mean[1],
+            slip: mean[2],
+            mu: mean[3],
+            mass: mean[4],
+            omega_sd: var[0].sqrt(),
+            v_sd: var[1].sqrt(),
+            slip_sd: var[2].sqrt(),
+            mu_sd: var[3].sqrt(),
+            mass_sd: var[4].sqrt(),
+            surface: Surface::ALL[self.map],
+            p_surface: p,
+            nis: if nis.is_finite() { nis.min(1e6) } else { 1e6 },
+            healthy,
+        }
+    }
+
+    /// Mixture of [ω, v, λ, μ, m] over the classes' internal states: means and variances
+    /// (with the spread of the means).
+    fn mixture(&self, states: &[(Vector<N>, Matrix<N>)], p: &[f64; 4]) -> ([f64; 5], [f64; 5]) {
         let mut mean = [0.0; 5];
         let mut rows = Vec::with_capacity(K);
-        for m in &self.members {
-            let x = &m.ekf.x;
-            let pm = &m.ekf.p;
+        for (m, (x, pm)) in self.members.iter().zip(states) {
             let (_, pphys) = to_physical(x, pm);
             let mass = x[K_] / x[S];
             let (lam, lw, lv) = m.model.slip(x);
@@ -904,23 +950,74 @@ impl BankFilter {
                 var[i] += p[k] * (vars[i].max(0.0) + (vals[i] - mean[i]).powi(2));
             }
         }
-        Estimate {
-            t,
-            omega: mean[0],
-            v: mean[1],
-            slip: mean[2],
-            mu: mean[3],
-            mass: mean[4],
-            omega_sd: var[0].sqrt(),
-            v_sd: var[1].sqrt(),
-            slip_sd: var[2].sqrt(),
-            mu_sd: var[3].sqrt(),
-            mass_sd: var[4].sqrt(),
-            surface: Surface::ALL[self.map],
-            p_surface: p,
-            nis: if nis.is_finite() { nis.min(1e6) } else { 1e6 },
-            healthy,
+        (mean, var)
+    }
+
+    /// Keep the forward pass of every class for [`BankFilter::smoothed`]. Call before the
+    /// first measurement.
+    pub fn enable_smoothing(&mut self) {
+        self.smoothing = true;
+        for m in self.members.iter_mut() {
+            m.ekf.record_history();
         }
+    }
+
+    /// The track so far, smoothed: each class's filter by RTS between the points where the
+    /// bank changed its state from outside (stop start, free-rolling pin, standstill, IMM
+    /// mixing), mixed with the class probabilities at the end of the braking event the sample
+    /// belongs to (the forward probabilities outside events). Class, NIS and health are the
+    /// forward pass's. Empty unless [`BankFilter::enable_smoothing`] was called.
+    pub fn smoothed(&self) -> Vec<Estimate> {
+        if !self.smoothing {
+            return Vec::new();
+        }
+        let per_member: Vec<Vec<(Vector<N>, Matrix<N>)>> = self
+            .members
+            .iter()
+            .enumerate()
+            .map(|(k, m)| {
+                let marks: Vec<usize> = self.marks.iter().map(|(mk, _, _)| mk[k]).collect();
+                let hist = m.ekf.history.as_deref().unwrap_or(&[]);
+                rts(hist, (m.ekf.x, m.ekf.p), &marks)
+            })
+            .collect();
+        let mut event_p = self.event_p.clone();
+        if let (Some(ev), Some(l)) = (&self.event, &self.last) {
+            event_p.push((ev.start, l.t, self.probabilities()));
+        }
+        self.marks
+            .iter()
+            .enumerate()
+            .map(|(i, (_, f, pf))| {
+                let p = event_p
+                    .iter()
+                    .find(|(a, b, _)| f.t >= *a && f.t <= *b)
+                    .map(|(_, _, p)| *p)
+                    .unwrap_or(*pf);
+                let mut states: Vec<(Vector<N>, Matrix<N>)> =
+                    per_member.iter().map(|v| v[i]).collect();
+                for (m, (x, _)) in self.members.iter().zip(states.iter_mut()) {
+                    m.model.constrain(x);
+                }
+                let (mean, var) = self.mixture(&states, &p);
+                sanitize(
+                    Estimate {
+                        omega: mean[0],
+                        v: mean[1],
+                        slip: mean[2],
+                        mu: mean[3],
+                        mass: mean[4],
+                        omega_sd: var[0].sqrt(),
+                        v_sd: var[1].sqrt(),
+                        slip_sd: var[2].sqrt(),
+                        mu_sd: var[3].sqrt(),
+                        mass_sd: var[4].sqrt(),
+                        ..*f
+                    },
+                    Some(f),
+                )
+            })
+            .collect()
     }
 
     /// The peak μ of the MAP class's scaled curve, ŝ·μ*_class.
@@ -958,6 +1055,7 @@ impl BankFilter {
 
     fn close_event(&mut self, e: &Estimate) {
         if let Some(ev) = self.event.take() {
+            self.event_p.push((ev.start, e.t, e.p_surface));
             let p = e.p_surface[self.map];
             self.events.push(BrakeEvent {
                 start: ev.start,
@@ -1008,8 +1106,11 @@ impl Estimator for BankFilter {
                     self.excited_until = m.t + cfg.excitation_hold_s;
                 }
                 if self.initialised && !self.stale {
-                    for mb in self.members.iter_mut() {
-                        mb.ekf.p[(T, T)] += self.tb_jump.powi(2);
+                    if self.tb_jump > 0.0 {
+                        for mb in self.members.iter_mut() {
+                            mb.ekf.mark_break();
+                            mb.ekf.p[(T, T)] += self.tb_jump.powi(2);
+                        }
                     }
                     self.update_all(MeasKind::BrakeTorque, m.value, cfg.tb_sd.powi(2));
                 }
