@@ -1,0 +1,220 @@
+//! Shared by the DBC interop tests: find the python with cantools, run
+//! `tests/data/dbc/cantools_decode.py`, and compare its values with ours.
+#![allow(dead_code)]
+
+use canekf::dbc::{Database, ValueKind};
+use canekf::frame::Frame;
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+/// The python with cantools: `CANEKF_PYTHON`, else `.venv/bin/python` in the repo root.
+/// `None` (after printing a SKIP line) when neither exists.
+pub fn python(test: &str) -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os("CANEKF_PYTHON") {
+        return Some(PathBuf::from(p));
+    }
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
+    if venv.exists() {
+        return Some(venv);
+    }
+    println!("SKIP {test}: set CANEKF_PYTHON to a python with cantools (or create .venv)");
+    None
+}
+
+pub fn script() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/dbc/cantools_decode.py")
+}
+
+/// cantools' decoding of each (message name, payload): signal → (f64 bits, choice), or the
+/// error text cantools raised.
+pub type Decoded = Result<BTreeMap<String, (u64, Option<String>)>, String>;
+
+pub fn cantools_decode(py: &Path, dbc: &Path, frames: &[(String, Vec<u8>)]) -> Vec<Decoded> {
+    let mut input = String::new();
+    for (name, data) in frames {
+        input.push_str(name);
+        input.push(' ');
+        for b in data {
+            input.push_str(&format!("{b:02X}"));
+        }
+        input.push('\n');
+    }
+    let out = run(py, dbc, &input);
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(lines.len(), frames.len(), "one cantools line per frame");
+    lines
+        .iter()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).expect("cantools JSON");
+            let obj = v.as_object().unwrap();
+            if let Some(e) = obj.get("error") {
+                return Err(e.as_str().unwrap_or("").to_string());
+            }
+            Ok(obj
+                .iter()
+                .map(|(k, v)| {
+                    let a = v.as_array().unwrap();
+                    let bits = u64::from_str_radix(a[0].as_str().unwrap(), 16).unwrap();
+                    let choice = a[1].as_str().map(str::to_string);
+                    (k.clone(), (bits, choice))
+                })
+                .collect())
+        })
+        .collect()
+}
+
+/// cantools' view of the messages (`LIST`).
+pub fn cantools_list(py: &Path, dbc: &Path) -> Vec<serde_json::Value> {
+    run(py, dbc, "LIST\n")
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn run(py: &Path, dbc: &Path, input: &str) -> String {
+    let mut child = Command::new(py)
+        .arg(script())
+        .arg(dbc)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run python");
+    let mut stdin = child.stdin.take().unwrap();
+    let input = input.to_string();
+    let writer = std::thread::spawn(move || stdin.write_all(input.as_bytes()));
+    let out = child.wait_with_output().unwrap();
+    writer.join().unwrap().unwrap();
+    assert!(
+        out.status.success(),
+        "cantools failed on {}: {}",
+        dbc.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Distance in units in the last place between two doubles (0 when both are NaN).
+pub fn ulps(a: f64, b: f64) -> u64 {
+    if a.is_nan() && b.is_nan() {
+        return 0;
+    }
+    let key = |x: f64| {
+        let i = x.to_bits() as i64;
+        if i < 0 { i64::MIN - i } else { i }
+    };
+    (key(a) as i128 - key(b) as i128).unsigned_abs() as u64
+}
+
+/// Summary of a comparison.
+#[derive(Debug, Default)]
+pub struct Stats {
+    pub frames: usize,
+    pub values: usize,
+    pub exact: usize,
+    pub one_ulp: usize,
+    pub choices: usize,
+}
+
+/// Decode every frame with `db` and compare with cantools: the same set of signals, integer
+/// results bit-exact, scaled results within 1 ulp, the same choice texts. Panics listing the
+/// first mismatches.
+pub fn compare(db: &Database, frames: &[Frame], theirs: &[Decoded]) -> Stats {
+    let mut st = Stats::default();
+    let mut bad = Vec::new();
+    for (f, t) in frames.iter().zip(theirs) {
+        st.frames += 1;
+        let mi = db
+            .message_for(f)
+            .unwrap_or_else(|| panic!("no message for {f:?}"));
+        let m = db.message(mi);
+        let t = match t {
+            Ok(t) => t,
+            Err(e) => {
+                bad.push(format!("{}: cantools refused {f:?}: {e}", m.name));
+                continue;
+            }
+        };
+        let mut ours = BTreeMap::new();
+        db.decode_all(mi, f, |si, v| {
+            ours.insert(m.signals[si].name.clone(), (si, v));
+        });
+        let theirs_names: Vec<&String> = t.keys().collect();
+        let ours_names: Vec<&String> = ours.keys().collect();
+        if theirs_names != ours_names {
+            bad.push(format!(
+                "{}: {f:?}: signals differ: ours {ours_names:?}, cantools {theirs_names:?}",
+                m.name
+            ));
+            continue;
+        }
+        for (name, &(si, v)) in &ours {
+            let (bits, choice) = &t[name];
+            let tv = f64::from_bits(*bits);
+            let s = &m.signals[si];
+            let integral = matches!(s.kind, ValueKind::Unsigned | ValueKind::Signed)
+                && s.factor.fract() == 0.0
+                && s.offset.fract() == 0.0
+                && v.abs() < 9.0e15;
+            let d = ulps(v, tv);
+            st.values += 1;
+            match d {
+                0 => st.exact += 1,
+                1 if !integral => st.one_ulp += 1,
+                _ => bad.push(format!(
+                    "{}.{name}: {f:?}: ours {v:?} ({:016x}), cantools {tv:?} ({bits:016x})",
+                    m.name,
+                    v.to_bits()
+                )),
+            }
+            let h = canekf::dbc::SignalHandle {
+                message: mi,
+                signal: si,
+            };
+            let our_choice = db.decode_choice(h, f);
+            if our_choice != choice.as_deref() {
+                bad.push(format!(
+                    "{}.{name}: {f:?}: choice ours {our_choice:?}, cantools {choice:?}",
+                    m.name
+                ));
+            } else if choice.is_some() {
+                st.choices += 1;
+            }
+        }
+    }
+    assert!(
+        bad.is_empty(),
+        "{} mismatches against cantools, first ones:\n{}",
+        bad.len(),
+        bad.iter().take(15).cloned().collect::<Vec<_>>().join("\n")
+    );
+    st
+}
+
+/// A small deterministic generator (splitmix64) so the generated DBCs and frames are the same
+/// on every run.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    pub fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+    pub fn pick<'a, T>(&mut self, xs: &'a [T]) -> &'a T {
+        &xs[self.below(xs.len() as u64) as usize]
+    }
+    pub fn chance(&mut self, p: f64) -> bool {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64 * 1.0 < p
+    }
+    pub fn bytes(&mut self, n: usize) -> Vec<u8> {
+        (0..n).map(|_| self.next() as u8).collect()
+    }
+}

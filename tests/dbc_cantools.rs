@@ -1,0 +1,422 @@
+//! The DBC codec against cantools: every decoded value of every signal of generated and
+//! hand-written DBCs must equal cantools' (bit-exact for integer results, within 1 ulp after
+//! scaling), and the same signals must be present (multiplexing, truncated frames).
+//! Needs `CANEKF_PYTHON` (a python with cantools); prints a SKIP line without it.
+
+#[path = "data/dbc/harness.rs"]
+mod harness;
+
+use canekf::dbc::Database;
+use canekf::dbc::layout::{Layout, Order};
+use canekf::frame::Frame;
+use harness::Rng;
+use std::fmt::Write as _;
+use std::path::Path;
+
+fn frame_for(db: &Database, mi: usize, data: &[u8]) -> Frame {
+    let m = db.message(mi);
+    if m.fd {
+        Frame::fd(m.id, m.extended, data, false)
+    } else {
+        Frame::classic(m.id, m.extended, data)
+    }
+}
+
+/// Random frames for every message of `db` (mux values chosen from `mux_values`, the values
+/// that have signals), then compare with cantools.
+fn check_against_cantools(
+    py: &Path,
+    path: &Path,
+    db: &Database,
+    mux_values: &dyn Fn(&str, &str) -> Option<Vec<u64>>,
+    per_message: usize,
+    truncate: bool,
+    rng: &mut Rng,
+) -> harness::Stats {
+    let mut frames = Vec::new();
+    let mut named = Vec::new();
+    for (mi, m) in db.messages().iter().enumerate() {
+        let has_mux = m.signals.iter().any(|s| s.is_multiplexor);
+        for k in 0..per_message {
+            let mut data = rng.bytes(m.size);
+            for s in m.signals.iter().filter(|s| s.is_multiplexor) {
+                if let Some(vals) = mux_values(&m.name, &s.name) {
+                    s.layout.insert(&mut data, *rng.pick(&vals));
+                }
+            }
+            // Some frames shorter than the message: only the signals they cover decode.
+            if truncate && !has_mux && k % 7 == 3 && m.size > 1 {
+                data.truncate(rng.below(m.size as u64) as usize);
+            }
+            frames.push(frame_for(db, mi, &data));
+            named.push((m.name.clone(), data));
+        }
+    }
+    let theirs = harness::cantools_decode(py, path, &named);
+    harness::compare(db, &frames, &theirs)
+}
+
+/// The layout cantools reports for each signal equals ours (same start, length, order, scaling,
+/// unit), so the two tools read the same DBC the same way.
+fn check_listing(py: &Path, path: &Path, db: &Database) {
+    let list = harness::cantools_list(py, path);
+    assert_eq!(list.len(), db.messages().len(), "message count");
+    for (cm, m) in list.iter().zip(db.messages()) {
+        assert_eq!(cm["name"], m.name.as_str());
+        assert_eq!(cm["frame_id"], m.id, "{}", m.name);
+        assert_eq!(cm["extended"], m.extended, "{}", m.name);
+        assert_eq!(cm["length"], m.size, "{}", m.name);
+        let sigs = cm["signals"].as_array().unwrap();
+        assert_eq!(sigs.len(), m.signals.len(), "{}", m.name);
+        for cs in sigs {
+            // cantools sorts signals by start bit; match them by name.
+            let s = m
+                .signals
+                .iter()
+                .find(|s| cs["name"] == s.name.as_str())
+                .unwrap_or_else(|| panic!("{}: no signal {}", m.name, cs["name"]));
+            assert_eq!(cs["unit"], s.unit.as_str(), "{}.{}", m.name, s.name);
+            assert_eq!(cs["length"], s.layout.len, "{}.{}", m.name, s.name);
+            let motorola = cs["byte_order"] == "big_endian";
+            assert_eq!(motorola, s.layout.order == Order::Motorola);
+            assert_eq!(cs["scale"].as_f64().unwrap(), s.factor);
+            assert_eq!(cs["offset"].as_f64().unwrap(), s.offset);
+        }
+    }
+}
+
+#[test]
+fn bundled_dbc_loads_in_cantools_and_decodes_identically() {
+    let Some(py) = harness::python("bundled_dbc_loads_in_cantools_and_decodes_identically") else {
+        return;
+    };
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("dbc/canekf.dbc");
+    let db = Database::load(&path).unwrap();
+    check_listing(&py, &path, &db);
+    let st = check_against_cantools(&py, &path, &db, &|_, _| None, 200, true, &mut Rng(1));
+    assert!(st.values > 1500, "{st:?}");
+}
+
+// ---- generated DBCs covering every signal kind ----
+
+struct Gen {
+    text: String,
+    /// (message, multiplexor) → values that have signals.
+    mux: Vec<(String, String, Vec<u64>)>,
+}
+
+const LENGTHS: &[u64] = &[
+    1, 2, 3, 4, 5, 7, 8, 9, 11, 12, 13, 15, 16, 17, 20, 23, 24, 25, 31, 32, 33, 40, 47, 48, 52, 53,
+    54, 56, 63, 64, 64, 64, 32, 32,
+];
+const FACTORS: &[f64] = &[
+    1.0,
+    1.0,
+    0.01,
+    0.5,
+    0.1,
+    0.125,
+    2.0,
+    10.0,
+    0.0625,
+    0.001,
+    0.333333,
+    3.0517578125e-05,
+    1e-7,
+];
+const OFFSETS: &[f64] = &[0.0, 0.0, -40.0, 0.5, 1000.0, -0.1, 273.15, -3276.8];
+
+struct Placer {
+    size: usize,
+    occ: Vec<u8>,
+}
+
+impl Placer {
+    fn new(size: usize) -> Placer {
+        Placer {
+            size,
+            occ: vec![0; 64],
+        }
+    }
+    /// A free field of a random length and order, or None after some attempts.
+    fn place(&mut self, rng: &mut Rng, lens: &[u64]) -> Option<(u64, u64, Order)> {
+        for _ in 0..60 {
+            let len = *rng.pick(lens);
+            let order = if rng.chance(0.5) {
+                Order::Intel
+            } else {
+                Order::Motorola
+            };
+            // Often byte-aligned, so that long fields fit; otherwise any bit.
+            let start = if rng.chance(0.4) {
+                8 * rng.below(self.size as u64) + if order == Order::Motorola { 7 } else { 0 }
+            } else {
+                rng.below(8 * self.size as u64)
+            };
+            let Ok(l) = Layout::new(start, len, order, self.size) else {
+                continue;
+            };
+            let mut bits = vec![0u8; 64];
+            l.insert(&mut bits, u64::MAX);
+            if bits.iter().zip(&self.occ).any(|(a, b)| a & b != 0) {
+                continue;
+            }
+            for (o, b) in self.occ.iter_mut().zip(&bits) {
+                *o |= b;
+            }
+            return Some((start, len, order));
+        }
+        None
+    }
+}
+
+struct SigText<'a> {
+    out: &'a mut String,
+    vals: &'a mut String,
+    msg_id: u64,
+}
+
+impl SigText<'_> {
+    #[allow(clippy::too_many_arguments)]
+    fn add(
+        &mut self,
+        rng: &mut Rng,
+        name: &str,
+        mux: &str,
+        (start, len, order): (u64, u64, Order),
+        force_unsigned: bool,
+    ) {
+        self.add_kind(rng, name, mux, (start, len, order), force_unsigned, 0.5)
+    }
+
+    fn add_kind(
+        &mut self,
+        rng: &mut Rng,
+        name: &str,
+        mux: &str,
+        (start, len, order): (u64, u64, Order),
+        force_unsigned: bool,
+        p_float: f64,
+    ) {
+        let bo = if order == Order::Intel { 1 } else { 0 };
+        let float = match len {
+            32 if !force_unsigned && rng.chance(p_float) => Some(1),
+            64 if !force_unsigned && rng.chance(p_float) => Some(2),
+            _ => None,
+        };
+        let signed = !force_unsigned && (float.is_some() || rng.chance(0.5));
+        let (factor, offset) = if force_unsigned || (float.is_some() && rng.chance(0.6)) {
+            (1.0, 0.0)
+        } else {
+            (*rng.pick(FACTORS), *rng.pick(OFFSETS))
+        };
+        let sign = if signed { '-' } else { '+' };
+        let mux = if mux.is_empty() {
+            String::new()
+        } else {
+            format!(" {mux}")
+        };
+        let unit = rng.pick(&["", "km/h", "rad/s", "bar", "N.m", "m/s^2", "rpm"]);
+        writeln!(
+            self.out,
+            " SG_ {name}{mux} : {start}|{len}@{bo}{sign} ({factor},{offset}) [0|0] \"{unit}\" Rx"
+        )
+        .unwrap();
+        if let Some(t) = float {
+            writeln!(self.vals, "SIG_VALTYPE_ {} {name} : {t};", self.msg_id).unwrap();
+        } else if len <= 16 && rng.chance(0.3) {
+            let mut v = format!(
+                "VAL_ {} {name} 0 \"Zero\" 1 \"One\" 3 \"Three\"",
+                self.msg_id
+            );
+            if signed {
+                v.push_str(" -1 \"MinusOne\"");
+            }
+            writeln!(self.vals, "{v} ;").unwrap();
+        }
+    }
+}
+
+fn generate(rng: &mut Rng, messages: usize) -> Gen {
+    let mut text = String::from(
+        "VERSION \"\"\n\nNS_ :\n\tVAL_\n\tSIG_VALTYPE_\n\tSG_MUL_VAL_\n\nBS_:\n\nBU_: Tx Rx\n\n",
+    );
+    let mut vals = String::new();
+    let mut muxes = Vec::new();
+    let mut used_ids = std::collections::HashSet::new();
+    for i in 0..messages {
+        let kind = i % 5; // 0,1 plain classic; 2 FD; 3 simple mux; 4 extended mux
+        let extended = rng.chance(0.35);
+        let id = loop {
+            let id = if extended {
+                0x800 + rng.below(0x1FFF_F7FF)
+            } else {
+                rng.below(0x800)
+            };
+            if used_ids.insert(id) {
+                break id;
+            }
+        };
+        let size = match kind {
+            2 => *rng.pick(&[12usize, 16, 20, 24, 32, 48, 64]),
+            0 => 1 + rng.below(8) as usize,
+            _ => 8,
+        };
+        let raw_id = if extended { id | 0x8000_0000 } else { id };
+        let name = format!("Msg{i}");
+        writeln!(text, "BO_ {raw_id} {name}: {size} Tx").unwrap();
+        let mut out = String::new();
+        let mut st = SigText {
+            out: &mut out,
+            vals: &mut vals,
+            msg_id: raw_id,
+        };
+        let mut base = Placer::new(size);
+        match kind {
+            0..=2 => {
+                if kind == 2 {
+                    // FD messages always carry one float and one double.
+                    for (j, len) in [(100, 32), (101, 64)] {
+                        if let Some(p) = base.place(rng, &[len]) {
+                            st.add_kind(rng, &format!("F{j}"), "", p, false, 1.0);
+                        }
+                    }
+                }
+                let n = 2 + rng.below(if kind == 2 { 12 } else { 6 });
+                for j in 0..n {
+                    if let Some(p) = base.place(rng, LENGTHS) {
+                        st.add(rng, &format!("S{j}"), "", p, false);
+                    }
+                }
+            }
+            3 => {
+                let p = base.place(rng, &[2, 3, 4, 8]).expect("room for the mux");
+                st.add(rng, "Mux", "M", p, true);
+                if let Some(p) = base.place(rng, LENGTHS) {
+                    st.add(rng, "Plain", "", p, false);
+                }
+                let mut ok = Vec::new();
+                for v in 0..4u64 {
+                    let mut g = Placer {
+                        size,
+                        occ: base.occ.clone(),
+                    };
+                    let mut any = false;
+                    for j in 0..1 + rng.below(3) {
+                        if let Some(p) = g.place(rng, LENGTHS) {
+                            st.add(rng, &format!("G{v}S{j}"), &format!("m{v}"), p, false);
+                            any = true;
+                        }
+                    }
+                    if any {
+                        ok.push(v);
+                    }
+                }
+                muxes.push((name.clone(), "Mux".to_string(), ok));
+            }
+            _ => {
+                // Mux1 M; Mux2 m1M selected by Mux1 ∈ {1, 3..5}; C m0 selected by Mux1 = 0;
+                // A under Mux2 = 0, B under Mux2 ∈ 2..4.
+                let p1 = base.place(rng, &[4, 8]).unwrap();
+                st.add(rng, "Mux1", "M", p1, true);
+                let p2 = base.place(rng, &[3, 8]).unwrap();
+                st.add(rng, "Mux2", "m1M", p2, true);
+                let mut c = Placer {
+                    size,
+                    occ: base.occ.clone(),
+                };
+                let pc = c.place(rng, &[1, 8, 12, 16]).unwrap();
+                st.add(rng, "C", "m0", pc, false);
+                let mut have_a = false;
+                let mut have_b = false;
+                for (g, flag) in [("A", &mut have_a), ("B", &mut have_b)] {
+                    let mut p = Placer {
+                        size,
+                        occ: c.occ.clone(),
+                    };
+                    if let Some(pl) = p.place(rng, LENGTHS) {
+                        st.add(rng, g, if g == "A" { "m0" } else { "m2" }, pl, false);
+                        *flag = true;
+                    }
+                }
+                writeln!(vals, "SG_MUL_VAL_ {raw_id} Mux2 Mux1 1-1, 3-5;").unwrap();
+                writeln!(vals, "SG_MUL_VAL_ {raw_id} C Mux1 0-0;").unwrap();
+                if have_a {
+                    writeln!(vals, "SG_MUL_VAL_ {raw_id} A Mux2 0-0;").unwrap();
+                }
+                if have_b {
+                    writeln!(vals, "SG_MUL_VAL_ {raw_id} B Mux2 2-4;").unwrap();
+                }
+                muxes.push((name.clone(), "Mux1".to_string(), vec![0, 1, 3, 4, 5]));
+                let mut m2 = Vec::new();
+                if have_a {
+                    m2.push(0);
+                }
+                if have_b {
+                    m2.extend([2, 3, 4]);
+                }
+                muxes.push((name.clone(), "Mux2".to_string(), m2));
+            }
+        }
+        text.push_str(&out);
+        text.push('\n');
+    }
+    text.push('\n');
+    text.push_str(&vals);
+    Gen { text, mux: muxes }
+}
+
+#[test]
+fn generated_dbcs_with_every_signal_kind_decode_like_cantools() {
+    let Some(py) = harness::python("generated_dbcs_with_every_signal_kind_decode_like_cantools")
+    else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut total = harness::Stats::default();
+    for seed in 1..=3u64 {
+        let mut rng = Rng(seed * 7919);
+        let g = generate(&mut rng, 40);
+        let path = dir.path().join(format!("gen{seed}.dbc"));
+        std::fs::write(&path, &g.text).unwrap();
+        if std::env::var_os("CANEKF_KEEP_DBC").is_some() {
+            std::fs::write(format!("/tmp/gen{seed}.dbc"), &g.text).unwrap();
+        }
+        let db = Database::load(&path).unwrap_or_else(|e| panic!("{e}\n{}", g.text));
+        check_listing(&py, &path, &db);
+        let mux = |m: &str, s: &str| {
+            g.mux
+                .iter()
+                .find(|(gm, gs, _)| gm == m && gs == s)
+                .map(|x| x.2.clone())
+        };
+        let st = check_against_cantools(&py, &path, &db, &mux, 60, true, &mut rng);
+        total.values += st.values;
+        total.exact += st.exact;
+        total.one_ulp += st.one_ulp;
+        total.choices += st.choices;
+        total.frames += st.frames;
+        // Coverage of what the generator promises.
+        let sigs: Vec<_> = db.messages().iter().flat_map(|m| &m.signals).collect();
+        use canekf::dbc::ValueKind::*;
+        for k in [Unsigned, Signed, Float32, Float64] {
+            let n = sigs.iter().filter(|s| s.kind == k).count();
+            println!("seed {seed}: {n} {k:?} signals");
+            assert!(n > 0, "seed {seed}: no {k:?} signal");
+        }
+        for len in [1, 64] {
+            for o in [Order::Intel, Order::Motorola] {
+                assert!(
+                    sigs.iter()
+                        .any(|s| s.layout.len == len && s.layout.order == o),
+                    "seed {seed}: no {len}-bit {o:?} signal"
+                );
+            }
+        }
+        assert!(db.messages().iter().any(|m| m.extended));
+        assert!(db.messages().iter().any(|m| m.fd && m.size > 8));
+    }
+    println!("generated DBCs vs cantools: {total:?}");
+    assert!(total.values > 10_000, "{total:?}");
+    assert!(total.choices > 10, "{total:?}");
+}
