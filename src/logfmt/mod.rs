@@ -1,17 +1,26 @@
 //! Log formats: one module per format, each with one reader and one writer behind the
 //! [`FrameReader`] / [`LogWriter`] traits. The format is chosen by suffix (`.log` candump,
 //! `.asc` Vector ASC) or, for stdin and unknown suffixes, by sniffing the first lines.
+//!
+//! Commands that read logs use [`Input`] (with the clap flags [`InputArgs`]): it opens the file,
+//! selects one bus, skips and reports malformed lines, and returns [`ReadStats`].
 
 pub mod candump;
+pub mod input;
+pub mod lines;
+
+pub use input::{Input, InputArgs, ReadStats};
 
 use crate::error::{Error, LineError, Result};
 use crate::frame::Record;
+use lines::LineSource;
+use std::io::Write;
 use std::path::Path;
 
 /// A log file format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Format {
-    /// can-utils candump log format `(ts) iface id#data`.
+    /// can-utils candump log format `(ts) iface id#data` (also reads candump's screen output).
     Candump,
     /// Vector ASC.
     Asc,
@@ -27,6 +36,14 @@ impl Format {
             _ => None,
         }
     }
+
+    /// Lower-case name as used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Candump => "candump",
+            Format::Asc => "asc",
+        }
+    }
 }
 
 /// A streaming source of records. Each item is one frame or one rejected line; a rejected
@@ -36,6 +53,10 @@ pub trait FrameReader: Iterator<Item = std::result::Result<Record, LineError>> {
     fn bytes_read(&self) -> u64;
     /// Total size when known (a regular file).
     fn total_bytes(&self) -> Option<u64>;
+    /// Lines skipped on purpose so far (comments, non-frame events); not errors.
+    fn skipped_lines(&self) -> u64 {
+        0
+    }
 }
 
 /// A sink for records, writing one log format.
@@ -47,17 +68,79 @@ pub trait LogWriter {
     fn finish(&mut self) -> std::io::Result<()>;
 }
 
-/// Open a log for reading; `-` is standard input. `format` overrides the suffix.
-pub fn open(path: &str, format: Option<Format>) -> Result<Box<dyn FrameReader>> {
-    let fmt = format
-        .or_else(|| Format::from_path(path))
-        .unwrap_or(Format::Candump);
-    match fmt {
-        Format::Candump => Ok(Box::new(candump::Reader::open(path)?)),
-        Format::Asc => Err(Error::input(format!(
-            "{path}: reading Vector ASC is not supported yet"
-        ))),
+/// Guess the format from the start of a text log: ASC header keywords or an ASC event line
+/// (`<seconds> <channel|CANFD> …`) mean ASC; anything else is read as candump.
+pub fn sniff(head: &[u8]) -> Format {
+    for raw in head.split(|&c| c == b'\n').take(50) {
+        let line = String::from_utf8_lossy(raw);
+        let t = line.trim();
+        if t.is_empty() || t.starts_with("//") {
+            continue;
+        }
+        let lower = t.to_ascii_lowercase();
+        if [
+            "date ",
+            "base ",
+            "begin triggerblock",
+            "internal events",
+            "no internal events",
+        ]
+        .iter()
+        .any(|k| lower.starts_with(k))
+        {
+            return Format::Asc;
+        }
+        if t.starts_with('(') {
+            return Format::Candump;
+        }
+        let mut toks = t.split_ascii_whitespace();
+        let first = toks.next().unwrap_or("");
+        let second = toks.next().unwrap_or("");
+        let is_time = first.split_once('.').is_some_and(|(a, b)| {
+            !a.is_empty()
+                && !b.is_empty()
+                && a.bytes().all(|c| c.is_ascii_digit())
+                && b.bytes().all(|c| c.is_ascii_digit())
+        });
+        if is_time
+            && (second == "CANFD"
+                || second == "CAN"
+                || (!second.is_empty() && second.bytes().all(|c| c.is_ascii_digit())))
+        {
+            return Format::Asc;
+        }
+        if candump::parse_screen_line(raw, 0).is_ok() {
+            return Format::Candump;
+        }
     }
+    Format::Candump
+}
+
+/// Open a log for reading; `-` is standard input. `format` overrides the suffix; without
+/// either the content decides ([`sniff`]).
+pub fn open(path: &str, format: Option<Format>) -> Result<Box<dyn FrameReader>> {
+    Ok(open_detect(path, format)?.0)
+}
+
+/// [`open`], also returning the format that was chosen.
+pub fn open_detect(path: &str, format: Option<Format>) -> Result<(Box<dyn FrameReader>, Format)> {
+    let mut src = LineSource::open(path)?;
+    let fmt = match format.or_else(|| Format::from_path(path)) {
+        Some(f) => f,
+        None => sniff(
+            src.peek()
+                .map_err(|e| Error::io(format!("cannot read {path}"), e))?,
+        ),
+    };
+    let reader: Box<dyn FrameReader> = match fmt {
+        Format::Candump => Box::new(candump::Reader::new(src)),
+        Format::Asc => {
+            return Err(Error::input(format!(
+                "{path}: reading Vector ASC is not supported yet"
+            )));
+        }
+    };
+    Ok((reader, fmt))
 }
 
 /// Create a log writer; `-` is standard output. `format` overrides the suffix.
@@ -76,5 +159,42 @@ pub fn create(path: &str, format: Option<Format>) -> Result<Box<dyn LogWriter>> 
         Format::Asc => Err(Error::input(format!(
             "{path}: writing Vector ASC is not supported yet"
         ))),
+    }
+}
+
+/// Open an output file for writing (truncating), or standard output for `-`.
+pub fn create_output(path: &str) -> Result<Box<dyn Write>> {
+    if path == "-" {
+        return Ok(Box::new(std::io::stdout()));
+    }
+    let f =
+        std::fs::File::create(path).map_err(|e| Error::io(format!("cannot create {path}"), e))?;
+    Ok(Box::new(f))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sniffs_formats() {
+        assert_eq!(
+            sniff(b"date Sam Sep 30 15:06:13.191 2017\nbase hex  timestamps absolute\n"),
+            Format::Asc
+        );
+        assert_eq!(
+            sniff(b"   0.010000 1  123             Rx   d 1 01\n"),
+            Format::Asc
+        );
+        assert_eq!(
+            sniff(b"   0.010000 CANFD   1 Rx 123 1 0 1 1 01 0 0 1000 0 0 0 0 0\n"),
+            Format::Asc
+        );
+        assert_eq!(sniff(b"(1.000000) can0 123#\n"), Format::Candump);
+        assert_eq!(sniff(b"  can0  123   [1]  01\n"), Format::Candump);
+        assert_eq!(
+            sniff(b"# a comment\n(1.000000) can0 123#\n"),
+            Format::Candump
+        );
     }
 }

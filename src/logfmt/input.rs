@@ -1,0 +1,336 @@
+//! The read loop every log-reading command shares.
+//!
+//! ```no_run
+//! use canekf::logfmt::{Input, InputArgs};
+//! # fn main() -> canekf::Result<()> {
+//! let args = InputArgs::default(); // in a command: `#[command(flatten)] input: InputArgs`
+//! let mut input = Input::open("run.log", &args)?.with_progress(true);
+//! while let Some(rec) = input.next_record()? {
+//!     // … use rec (only frames of the selected bus arrive here)
+//!     let _ = rec;
+//! }
+//! let stats = input.finish()?; // prints the rejected-line total, errors if nothing was usable
+//! println!("{} frames", stats.frames);
+//! # Ok(()) }
+//! ```
+//!
+//! Malformed lines are skipped: the first [`SHOWN_ERRORS`] are printed to stderr as
+//! `FILE:LINE: what was wrong`, all are counted in [`ReadStats::rejected`]. With `--strict`
+//! the first one is returned as [`Error::Line`] (exit code 2).
+
+use super::{Format, FrameReader};
+use crate::error::{Error, LineError, Result};
+use crate::frame::Record;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::sync::Arc;
+
+/// How many malformed lines are printed before only counting them.
+pub const SHOWN_ERRORS: u64 = 5;
+
+/// Command-line options for reading a log; add to a command with `#[command(flatten)]`.
+#[derive(clap::Args, Debug, Clone, Default, PartialEq, Eq)]
+pub struct InputArgs {
+    /// Log format [default: from the suffix (.log candump, .asc Vector ASC), else detected from the content]
+    #[arg(long, value_enum, value_name = "FORMAT")]
+    pub format: Option<Format>,
+    /// Read only the frames of this interface (candump name such as `can0`; on an ASC log
+    /// `canN` selects channel N+1)
+    #[arg(long, value_name = "NAME", conflicts_with = "channel")]
+    pub iface: Option<String>,
+    /// Read only the frames of this channel (ASC channel number, 1-based; on a candump log
+    /// N selects `can<N-1>`)
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    pub channel: Option<u32>,
+    /// Stop at the first malformed line (exit code 2) instead of skipping it
+    #[arg(long)]
+    pub strict: bool,
+}
+
+impl InputArgs {
+    /// The bus selection as a matcher; `None` when every bus is read.
+    pub fn selector(&self) -> Option<BusSelector> {
+        if let Some(name) = &self.iface {
+            let alt = name
+                .strip_prefix("can")
+                .and_then(|n| n.parse::<u32>().ok())
+                .map(|k| (k + 1).to_string());
+            Some(BusSelector {
+                label: format!("interface {name}"),
+                names: [Some(name.clone()), alt],
+            })
+        } else {
+            self.channel.map(|n| BusSelector {
+                label: format!("channel {n}"),
+                names: [Some(n.to_string()), Some(format!("can{}", n - 1))],
+            })
+        }
+    }
+}
+
+/// Matches a record's channel against `--iface` / `--channel`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct BusSelector {
+    label: String,
+    names: [Option<String>; 2],
+}
+
+impl BusSelector {
+    /// True when a record on `channel` is selected.
+    pub fn matches(&self, channel: &str) -> bool {
+        self.names.iter().flatten().any(|n| n == channel)
+    }
+}
+
+/// Counts from one read of one log.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ReadStats {
+    /// Records handed to the caller (after the bus selection).
+    pub frames: u64,
+    /// Frames on other buses, dropped by `--iface` / `--channel`.
+    pub other_bus: u64,
+    /// Malformed lines (skipped, first few printed).
+    pub rejected: u64,
+    /// Lines skipped on purpose: comments, non-frame ASC events.
+    pub skipped: u64,
+    /// Bytes read.
+    pub bytes: u64,
+}
+
+/// An open log with the read policy of [`InputArgs`]. Also an iterator over `Result<Record>`.
+pub struct Input {
+    reader: Box<dyn FrameReader>,
+    name: String,
+    format: Format,
+    select: Option<BusSelector>,
+    strict: bool,
+    quiet: bool,
+    stats: ReadStats,
+    seen: Vec<Arc<str>>,
+    first_error: Option<LineError>,
+    progress: Option<ProgressBar>,
+    done: bool,
+}
+
+impl Input {
+    /// Open `path` (`-` = standard input) with the options of `args`.
+    pub fn open(path: &str, args: &InputArgs) -> Result<Input> {
+        let (reader, format) = super::open_detect(path, args.format)?;
+        let name = if path == "-" { "<stdin>" } else { path };
+        Ok(Input::from_reader(name, reader, format, args))
+    }
+
+    /// Wrap an already open reader.
+    pub fn from_reader(
+        name: &str,
+        reader: Box<dyn FrameReader>,
+        format: Format,
+        args: &InputArgs,
+    ) -> Input {
+        Input {
+            reader,
+            name: name.to_string(),
+            format,
+            select: args.selector(),
+            strict: args.strict,
+            quiet: false,
+            stats: ReadStats::default(),
+            seen: Vec::new(),
+            first_error: None,
+            progress: None,
+            done: false,
+        }
+    }
+
+    /// Show a progress bar (bytes read) on stderr when it is a terminal and the size is known.
+    pub fn with_progress(mut self, on: bool) -> Input {
+        if on && let Some(total) = self.reader.total_bytes() {
+            let pb = ProgressBar::new(total);
+            if !pb.is_hidden() {
+                pb.set_style(
+                    ProgressStyle::with_template(
+                        "{msg} [{bar:40}] {bytes}/{total_bytes} ({bytes_per_sec}, {eta})",
+                    )
+                    .unwrap_or_else(|_| ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+                );
+                pb.set_message(self.name.clone());
+                self.progress = Some(pb);
+            }
+        }
+        self
+    }
+
+    /// Do not print malformed lines to stderr (they are still counted).
+    pub fn quiet(mut self, on: bool) -> Input {
+        self.quiet = on;
+        self
+    }
+
+    /// The format being read.
+    pub fn format(&self) -> Format {
+        self.format
+    }
+
+    /// The file name as used in messages.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Counts so far.
+    pub fn stats(&self) -> ReadStats {
+        let mut s = self.stats.clone();
+        s.skipped = self.reader.skipped_lines();
+        s.bytes = self.reader.bytes_read();
+        s
+    }
+
+    /// Every channel name seen so far (selected or not), in order of first appearance.
+    pub fn channels_seen(&self) -> &[Arc<str>] {
+        &self.seen
+    }
+
+    /// Bytes read so far and the total size when known.
+    pub fn progress_bytes(&self) -> (u64, Option<u64>) {
+        (self.reader.bytes_read(), self.reader.total_bytes())
+    }
+
+    /// The first malformed line, if any.
+    pub fn first_error(&self) -> Option<&LineError> {
+        self.first_error.as_ref()
+    }
+
+    /// The next selected record; `Ok(None)` at the end. Malformed lines are counted and
+    /// reported, or returned as an error with `--strict`.
+    pub fn next_record(&mut self) -> Result<Option<Record>> {
+        if self.done {
+            return Ok(None);
+        }
+        loop {
+            let item = match self.reader.next() {
+                Some(i) => i,
+                None => {
+                    self.done = true;
+                    if let Some(pb) = &self.progress {
+                        pb.finish_and_clear();
+                    }
+                    return Ok(None);
+                }
+            };
+            match item {
+                Ok(rec) => {
+                    if !self.seen.iter().any(|c| Arc::ptr_eq(c, &rec.channel))
+                        && !self.seen.contains(&rec.channel)
+                        && self.seen.len() < 1024
+                    {
+                        self.seen.push(rec.channel.clone());
+                    }
+                    if let Some(sel) = &self.select
+                        && !sel.matches(&rec.channel)
+                    {
+                        self.stats.other_bus += 1;
+                        continue;
+                    }
+                    self.stats.frames += 1;
+                    if self.stats.frames.is_multiple_of(8192)
+                        && let Some(pb) = &self.progress
+                    {
+                        pb.set_position(self.reader.bytes_read());
+                    }
+                    return Ok(Some(rec));
+                }
+                Err(e) => {
+                    self.stats.rejected += 1;
+                    if self.strict {
+                        self.done = true;
+                        if let Some(pb) = &self.progress {
+                            pb.finish_and_clear();
+                        }
+                        return Err(Error::Line(e));
+                    }
+                    if self.stats.rejected <= SHOWN_ERRORS && !self.quiet {
+                        match &self.progress {
+                            Some(pb) => pb.suspend(|| eprintln!("{e}")),
+                            None => eprintln!("{e}"),
+                        }
+                    }
+                    if self.first_error.is_none() {
+                        self.first_error = Some(e);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Read to the end (if not done), print the total of rejected lines when more were
+    /// rejected than shown, and return the counts. Errors when no frame at all could be read
+    /// from a file that had malformed lines, or when `--iface`/`--channel` matched nothing.
+    pub fn finish(mut self) -> Result<ReadStats> {
+        while self.next_record()?.is_some() {}
+        let stats = self.stats();
+        if stats.rejected > SHOWN_ERRORS && !self.quiet {
+            eprintln!(
+                "{}: {} malformed lines skipped in total (first {SHOWN_ERRORS} shown)",
+                self.name, stats.rejected
+            );
+        }
+        self.check(&stats)?;
+        Ok(stats)
+    }
+
+    /// The end-of-file checks of [`Input::finish`], for callers that drive the loop themselves.
+    pub fn check(&self, stats: &ReadStats) -> Result<()> {
+        if stats.frames == 0 && stats.other_bus == 0 && stats.rejected > 0 {
+            let first = self
+                .first_error
+                .as_ref()
+                .map(|e| format!(" (first: {e})"))
+                .unwrap_or_default();
+            return Err(Error::input(format!(
+                "{}: no frame could be read, {} malformed lines{first}",
+                self.name, stats.rejected
+            )));
+        }
+        if stats.frames == 0
+            && stats.other_bus > 0
+            && let Some(sel) = &self.select
+        {
+            let names: Vec<&str> = self.seen.iter().map(|c| &**c).collect();
+            return Err(Error::input(format!(
+                "{}: no frames on {} (the log has: {})",
+                self.name,
+                sel.label,
+                names.join(", ")
+            )));
+        }
+        Ok(())
+    }
+}
+
+impl Iterator for Input {
+    type Item = Result<Record>;
+    fn next(&mut self) -> Option<Self::Item> {
+        self.next_record().transpose()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn selectors_map_between_iface_and_channel() {
+        let a = InputArgs {
+            iface: Some("can1".into()),
+            ..InputArgs::default()
+        };
+        let s = a.selector().unwrap();
+        assert!(s.matches("can1") && s.matches("2") && !s.matches("1") && !s.matches("can2"));
+        let a = InputArgs {
+            channel: Some(1),
+            ..InputArgs::default()
+        };
+        let s = a.selector().unwrap();
+        assert!(s.matches("1") && s.matches("can0") && !s.matches("can1"));
+        assert!(InputArgs::default().selector().is_none());
+    }
+}

@@ -1,0 +1,267 @@
+//! Line-by-line buffered input shared by the text log readers: one reused buffer, 1-based line
+//! numbers, a byte counter for progress bars, and the checks every reader wants at open time
+//! (missing file, empty file, binary file). Memory is constant in the file length: a line longer
+//! than [`MAX_LINE`] is cut and reported, never buffered whole.
+
+use crate::error::{Error, Result};
+use std::fs::File;
+use std::io::{self, BufRead, BufReader, Read};
+
+/// Longest line kept; the rest of a longer line is skipped (and the line reported).
+pub const MAX_LINE: usize = 64 * 1024;
+
+/// How much of the start of a file is looked at to sniff the format or spot binary data.
+const SNIFF_BYTES: usize = 8 * 1024;
+
+/// One line as read: the text without its line ending.
+pub struct Line<'a> {
+    /// The bytes of the line, without `\n` / `\r\n`.
+    pub text: &'a [u8],
+    /// 1-based line number.
+    pub number: u64,
+    /// The line ended with a newline (false only for a last line cut short).
+    pub complete: bool,
+    /// The line was longer than [`MAX_LINE`] and was cut.
+    pub overlong: bool,
+}
+
+/// A buffered, line-numbered text source: a file, or standard input for `-`.
+pub struct LineSource {
+    inner: Box<dyn BufRead>,
+    buf: Vec<u8>,
+    /// Name used in messages (`FILE:LINE: …`); `<stdin>` for `-`.
+    name: String,
+    line_no: u64,
+    bytes: u64,
+    total: Option<u64>,
+    failed: bool,
+}
+
+impl LineSource {
+    /// Open `path` (`-` = standard input) and check that it holds text.
+    ///
+    /// Errors: a missing or unreadable file (`Error::Io`), an empty file and a binary file
+    /// (`Error::Input`, naming the file and what was found).
+    pub fn open(path: &str) -> Result<LineSource> {
+        let (inner, name, total): (Box<dyn BufRead>, String, Option<u64>) = if path == "-" {
+            (
+                Box::new(BufReader::with_capacity(64 * 1024, io::stdin())),
+                "<stdin>".to_string(),
+                None,
+            )
+        } else {
+            let f = File::open(path).map_err(|e| Error::io(format!("cannot open {path}"), e))?;
+            let meta = f
+                .metadata()
+                .map_err(|e| Error::io(format!("cannot read {path}"), e))?;
+            if meta.is_dir() {
+                return Err(Error::input(format!(
+                    "{path}: is a directory, expected a log file"
+                )));
+            }
+            let total = meta.is_file().then_some(meta.len());
+            (
+                Box::new(BufReader::with_capacity(64 * 1024, f)),
+                path.to_string(),
+                total,
+            )
+        };
+        let mut src = LineSource {
+            inner,
+            buf: Vec::with_capacity(256),
+            name,
+            line_no: 0,
+            bytes: 0,
+            total,
+            failed: false,
+        };
+        let head = src
+            .peek()
+            .map_err(|e| Error::io(format!("cannot read {path}"), e))?;
+        if head.is_empty() {
+            return Err(Error::input(format!(
+                "{}: empty file (no log lines)",
+                src.name
+            )));
+        }
+        if looks_binary(head) {
+            return Err(Error::input(format!(
+                "{}: binary data, not a text log (expected a candump or Vector ASC text file; BLF is not supported)",
+                src.name
+            )));
+        }
+        Ok(src)
+    }
+
+    /// A source over any reader (used by tests and by in-memory conversions).
+    pub fn from_reader(name: &str, r: impl Read + 'static) -> LineSource {
+        LineSource {
+            inner: Box::new(BufReader::new(r)),
+            buf: Vec::with_capacity(256),
+            name: name.to_string(),
+            line_no: 0,
+            bytes: 0,
+            total: None,
+            failed: false,
+        }
+    }
+
+    /// The start of the unread input (up to the reader's buffer, at least what one read gave),
+    /// without consuming it. Used for sniffing the format.
+    pub fn peek(&mut self) -> io::Result<&[u8]> {
+        loop {
+            match self.inner.fill_buf() {
+                Ok(_) => break,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e),
+            }
+        }
+        let b = self.inner.fill_buf()?;
+        Ok(&b[..b.len().min(SNIFF_BYTES)])
+    }
+
+    /// File name as used in messages.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Bytes consumed so far.
+    pub fn bytes_read(&self) -> u64 {
+        self.bytes
+    }
+
+    /// Total size of a regular file.
+    pub fn total_bytes(&self) -> Option<u64> {
+        self.total
+    }
+
+    /// Number of the last line returned.
+    pub fn line_number(&self) -> u64 {
+        self.line_no
+    }
+
+    /// The next line, `None` at the end of input. A read error is returned once; after it the
+    /// source reports end of input.
+    pub fn next_line(&mut self) -> Option<io::Result<Line<'_>>> {
+        if self.failed {
+            return None;
+        }
+        self.buf.clear();
+        let mut overlong = false;
+        let limit = MAX_LINE as u64 + 1;
+        let n = match (&mut self.inner)
+            .take(limit)
+            .read_until(b'\n', &mut self.buf)
+        {
+            Ok(n) => n,
+            Err(e) => {
+                self.failed = true;
+                return Some(Err(e));
+            }
+        };
+        if n == 0 {
+            return None;
+        }
+        self.bytes += n as u64;
+        let mut complete = self.buf.last() == Some(&b'\n');
+        if !complete && self.buf.len() > MAX_LINE {
+            // Skip the rest of the overlong line without buffering it.
+            overlong = true;
+            self.buf.truncate(MAX_LINE);
+            let mut scratch = Vec::with_capacity(4096);
+            loop {
+                scratch.clear();
+                match (&mut self.inner).take(4096).read_until(b'\n', &mut scratch) {
+                    Ok(0) => break,
+                    Ok(m) => {
+                        self.bytes += m as u64;
+                        if scratch.last() == Some(&b'\n') {
+                            complete = true;
+                            break;
+                        }
+                    }
+                    Err(e) => {
+                        self.failed = true;
+                        return Some(Err(e));
+                    }
+                }
+            }
+        }
+        self.line_no += 1;
+        let mut text: &[u8] = &self.buf;
+        if let Some(t) = text.strip_suffix(b"\n") {
+            text = t;
+        }
+        if let Some(t) = text.strip_suffix(b"\r") {
+            text = t;
+        }
+        Some(Ok(Line {
+            text,
+            number: self.line_no,
+            complete,
+            overlong,
+        }))
+    }
+}
+
+/// NUL bytes, or many control bytes, in the first chunk: not a text log.
+pub fn looks_binary(head: &[u8]) -> bool {
+    if head.contains(&0) {
+        return true;
+    }
+    let ctrl = head
+        .iter()
+        .filter(|&&b| b < 0x20 && !matches!(b, b'\n' | b'\r' | b'\t' | 0x0c))
+        .count();
+    ctrl * 20 > head.len()
+}
+
+/// Text for a rejected line: show at most 60 characters, lossily decoded.
+pub fn excerpt(text: &[u8]) -> String {
+    let s = String::from_utf8_lossy(text);
+    let s = s.trim();
+    if s.chars().count() > 60 {
+        let cut: String = s.chars().take(57).collect();
+        format!("{cut}...")
+    } else {
+        s.to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_lines_and_strips_endings() {
+        let mut s = LineSource::from_reader("t", &b"a\r\nb\n\nc"[..]);
+        let l = s.next_line().unwrap().unwrap();
+        assert_eq!((l.text, l.number, l.complete), (&b"a"[..], 1, true));
+        let l = s.next_line().unwrap().unwrap();
+        assert_eq!((l.text, l.number), (&b"b"[..], 2));
+        let l = s.next_line().unwrap().unwrap();
+        assert_eq!((l.text, l.number), (&b""[..], 3));
+        let l = s.next_line().unwrap().unwrap();
+        assert_eq!((l.text, l.number, l.complete), (&b"c"[..], 4, false));
+        assert!(s.next_line().is_none());
+        assert_eq!(s.bytes_read(), 7);
+    }
+
+    #[test]
+    fn overlong_line_is_cut_and_skipped() {
+        let mut data = vec![b'x'; MAX_LINE * 3];
+        data.extend_from_slice(b"\nnext\n");
+        let mut s = LineSource::from_reader("t", std::io::Cursor::new(data));
+        let l = s.next_line().unwrap().unwrap();
+        assert!(l.overlong && l.complete);
+        assert_eq!(l.text.len(), MAX_LINE);
+        let l = s.next_line().unwrap().unwrap();
+        assert_eq!((l.text, l.number), (&b"next"[..], 2));
+    }
+
+    #[test]
+    fn binary_detection() {
+        assert!(looks_binary(b"LOGG\0\0\x01"));
+        assert!(!looks_binary(b"(1.0) can0 123#\n"));
+    }
+}
