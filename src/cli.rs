@@ -8,7 +8,8 @@ const EXAMPLES: &str = "\
 Examples:
   canekf estimate sample_logs/dry-asphalt.log -o track.csv
   canekf simulate --surface snow -o run.log --truth truth.csv
-  canekf estimate run.log --surface snow --vehicle my-car.toml";
+  canekf estimate run.log --surface snow --vehicle my-car.toml
+  canekf decode run.log --signal WheelSpeeds.WheelSpeed_FL -o ws.csv";
 
 #[derive(Parser, Debug)]
 #[command(name = "canekf", version, about = "Estimate wheel slip, tyre-road friction, vehicle speed and mass from CAN logs", after_help = EXAMPLES)]
@@ -23,6 +24,8 @@ pub enum Command {
     Simulate(commands::simulate::Args),
     /// Decode a CAN log with a DBC and estimate slip, friction, speed and mass.
     Estimate(Box<commands::estimate::Args>),
+    /// Decode a CAN log with a DBC and write chosen signals as CSV on the log's time axis.
+    Decode(Box<commands::decode::Args>),
 }
 
 #[cfg(test)]

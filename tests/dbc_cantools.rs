@@ -420,3 +420,75 @@ fn generated_dbcs_with_every_signal_kind_decode_like_cantools() {
     assert!(total.values > 10_000, "{total:?}");
     assert!(total.choices > 10, "{total:?}");
 }
+
+// ---- hand-written DBCs in the style of opendbc ----
+
+fn data_dbc(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/dbc")
+        .join(name)
+}
+
+fn check_real(test: &str, file: &str, mux: &dyn Fn(&str, &str) -> Option<Vec<u64>>) -> Database {
+    let path = data_dbc(file);
+    let db = Database::load(&path).unwrap();
+    assert!(db.warnings().is_empty(), "{:?}", db.warnings());
+    let Some(py) = harness::python(test) else {
+        return db;
+    };
+    check_listing(&py, &path, &db);
+    let st = check_against_cantools(&py, &path, &db, mux, 300, true, &mut Rng(42));
+    assert!(st.values > 1000, "{st:?}");
+    db
+}
+
+#[test]
+fn toyota_like_motorola_kmh_with_offset_decodes_like_cantools() {
+    let db = check_real(
+        "toyota_like_motorola_kmh_with_offset_decodes_like_cantools",
+        "toyota_like.dbc",
+        &|_, _| None,
+    );
+    // Hand-computed: 0x1A6F = 6767 → 6767·0.01 − 67.67 = 0 km/h (the offset's purpose).
+    let h = db.signal("WHEEL_SPEEDS.WHEEL_SPEED_FR").unwrap();
+    let f = Frame::classic(170, false, &[0x1A, 0x6F, 0, 0, 0, 0, 0, 0]);
+    assert_eq!(db.decode(h, &f), Some(6767.0 * 0.01 - 67.67));
+    assert!(db.decode(h, &f).unwrap().abs() < 1e-12);
+}
+
+#[test]
+fn ford_like_rad_s_fd_and_extended_ids_decode_like_cantools() {
+    let db = check_real(
+        "ford_like_rad_s_fd_and_extended_ids_decode_like_cantools",
+        "ford_like.dbc",
+        &|_, _| None,
+    );
+    let m = db.message(db.message_by_name("Yaw_Data_FD1").unwrap());
+    assert!(m.extended && m.fd && m.size == 64);
+    assert_eq!(m.id, 0x18FF_CEF6);
+    // VFrameFormat says ExtendedCAN (not FD) for this one.
+    assert!(
+        !db.message(db.message_by_name("EngVehicleSpThrottle").unwrap())
+            .fd
+    );
+}
+
+#[test]
+fn honda_like_multiplexed_status_decodes_like_cantools() {
+    let db = check_real(
+        "honda_like_multiplexed_status_decodes_like_cantools",
+        "honda_like.dbc",
+        &|m, s| (m == "VSA_STATUS_MUX" && s == "MUX").then(|| vec![0, 1, 2]),
+    );
+    {
+        let h = db.signal("VSA_STATUS_MUX.BRAKE_PRESS_RL").unwrap();
+        // MUX = 1 in the high nibble of byte 0; BRAKE_PRESS_RL = 0x123 in the low nibble of
+        // byte 0 and byte 1 → 291·0.05 bar. With MUX = 0 the rear pressures are absent.
+        let f = Frame::classic(1029, false, &[0x11, 0x23, 0, 0, 0, 0, 0, 0]);
+        assert_eq!(db.decode(h, &f), Some(291.0 * 0.05));
+        let f0 = Frame::classic(1029, false, &[0x01, 0x23, 0, 0, 0, 0, 0, 0]);
+        assert_eq!(db.decode(h, &f0), None);
+        let fl = db.signal("BRAKE_PRESS_FL").unwrap();
+        assert_eq!(db.decode(fl, &f0), Some(291.0 * 0.05));
+    }
+}

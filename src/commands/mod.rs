@@ -1,5 +1,6 @@
 //! One module per subcommand: each turns its arguments into a checked configuration and runs it.
 
+pub mod decode;
 pub mod estimate;
 pub mod simulate;
 
@@ -11,5 +12,6 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Simulate(a) => simulate::run(&a),
         Command::Estimate(a) => estimate::run(&a),
+        Command::Decode(a) => decode::run(&a),
     }
 }

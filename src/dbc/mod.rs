@@ -9,6 +9,7 @@
 //! (`M`/`mN`) and extended (`SG_MUL_VAL_`) multiplexing; extended ids by the DBC bit-31
 //! convention; payloads up to 64 bytes (CAN FD).
 
+mod args;
 pub mod layout;
 mod load;
 pub mod units;
@@ -18,6 +19,8 @@ use crate::frame::{Frame, MAX_DATA};
 use layout::{Layout, sign_extend};
 use std::collections::HashMap;
 use std::path::Path;
+
+pub use args::{DbcArgs, parse_mask};
 
 /// The bundled DBC (`dbc/canekf.dbc`), compiled into the binary.
 pub const BUNDLED_DBC: &str = include_str!("../../dbc/canekf.dbc");
