@@ -1,0 +1,464 @@
+//! `canekf decode` end to end: its CSV against the python-can + cantools script a user would
+//! write (`bench/decode_cantools.py`), the long layout against cantools frame by frame, and
+//! the error paths (unknown signal, broken DBC, lenient DBC, short frames, stdin, --id-mask).
+
+#[path = "data/dbc/harness.rs"]
+mod harness;
+
+use assert_cmd::Command;
+use canekf::dbc::Database;
+use harness::Rng;
+use predicates::prelude::*;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+fn data(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(name)
+}
+
+fn canekf() -> Command {
+    Command::cargo_bin("canekf").unwrap()
+}
+
+/// A candump log of `n` random frames of the messages of `db` (mux values from `mux`), 10 ms
+/// apart, plus frames of an id the DBC does not have. Returns the log text.
+fn random_log(
+    db: &Database,
+    n: usize,
+    mux: &dyn Fn(&str, &str) -> Option<Vec<u64>>,
+    rng: &mut Rng,
+) -> String {
+    let mut out = String::new();
+    let t0 = 1_700_000_000_000_000u64; // µs
+    for k in 0..n {
+        let t = t0 + 10_000 * k as u64 + rng.below(1000);
+        let (id, ext, fd, bytes) = if k % 17 == 5 {
+            (0x7AB, false, false, rng.bytes(8))
+        } else {
+            let mi = rng.below(db.messages().len() as u64) as usize;
+            let m = db.message(mi);
+            let mut d = rng.bytes(m.size);
+            for s in m.signals.iter().filter(|s| s.is_multiplexor) {
+                if let Some(v) = mux(&m.name, &s.name) {
+                    s.layout.insert(&mut d, *rng.pick(&v));
+                }
+            }
+            (m.id, m.extended, m.fd, d)
+        };
+        let id = if ext {
+            format!("{id:08X}")
+        } else {
+            format!("{id:03X}")
+        };
+        let sep = if fd { "##0" } else { "#" };
+        write!(
+            out,
+            "({}.{:06}) can0 {id}{sep}",
+            t / 1_000_000,
+            t % 1_000_000
+        )
+        .unwrap();
+        for b in bytes {
+            write!(out, "{b:02X}").unwrap();
+        }
+        out.push('\n');
+    }
+    out
+}
+
+fn parse_csv(text: &str) -> Vec<Vec<String>> {
+    text.lines()
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
+fn same_cell(a: &str, b: &str) -> bool {
+    if a.is_empty() || b.is_empty() {
+        return a == b;
+    }
+    match (a.parse::<f64>(), b.parse::<f64>()) {
+        (Ok(x), Ok(y)) => x == y || (x.is_nan() && y.is_nan()),
+        _ => a == b,
+    }
+}
+
+fn wide_against_python(
+    test: &str,
+    dbc: &str,
+    signals: &[&str],
+    mux: &dyn Fn(&str, &str) -> Option<Vec<u64>>,
+) {
+    let Some(py) = harness::python(test) else {
+        return;
+    };
+    let dbc = data(dbc);
+    let db = Database::load(&dbc).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.log");
+    std::fs::write(&log, random_log(&db, 3000, mux, &mut Rng(9))).unwrap();
+    let ours = dir.path().join("ours.csv");
+    let theirs = dir.path().join("theirs.csv");
+    let mut cmd = canekf();
+    cmd.arg("decode")
+        .arg(&log)
+        .arg("--dbc")
+        .arg(&dbc)
+        .arg("-o")
+        .arg(&ours);
+    for s in signals {
+        cmd.arg("--signal").arg(s);
+    }
+    cmd.assert().success();
+    let st = std::process::Command::new(&py)
+        .arg(data("bench/decode_cantools.py"))
+        .arg(&log)
+        .arg(&dbc)
+        .arg(&theirs)
+        .args(signals)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let a = parse_csv(&std::fs::read_to_string(&ours).unwrap());
+    let b = parse_csv(&std::fs::read_to_string(&theirs).unwrap());
+    assert_eq!(a[0], b[0], "headers");
+    assert_eq!(a.len(), b.len(), "row count");
+    assert!(a.len() > 100, "rows: {}", a.len());
+    let mut filled = 0;
+    for (i, (ra, rb)) in a.iter().zip(&b).enumerate().skip(1) {
+        assert_eq!(ra.len(), rb.len(), "row {i}");
+        let (ta, tb): (f64, f64) = (ra[0].parse().unwrap(), rb[0].parse().unwrap());
+        assert!((ta - tb).abs() < 5e-7, "row {i}: t {} vs {}", ra[0], rb[0]);
+        for (c, (x, y)) in ra.iter().zip(rb).enumerate().skip(1) {
+            assert!(
+                same_cell(x, y),
+                "row {i} column {}: ours {x:?}, python-can+cantools {y:?}",
+                a[0][c]
+            );
+            filled += usize::from(!x.is_empty());
+        }
+    }
+    assert!(filled > a.len(), "too few values compared: {filled}");
+}
+
+#[test]
+fn wide_csv_matches_python_can_and_cantools_on_the_bundled_dbc() {
+    wide_against_python(
+        "wide_csv_matches_python_can_and_cantools_on_the_bundled_dbc",
+        "dbc/canekf.dbc",
+        &[
+            "WheelSpeeds.WheelSpeed_FL",
+            "Brake.BrakePressure",
+            "LongAccel.LongAccel",
+        ],
+        &|_, _| None,
+    );
+}
+
+#[test]
+fn wide_csv_matches_python_can_and_cantools_on_toyota_like_kmh() {
+    wide_against_python(
+        "wide_csv_matches_python_can_and_cantools_on_toyota_like_kmh",
+        "tests/data/dbc/toyota_like.dbc",
+        &[
+            "WHEEL_SPEEDS.WHEEL_SPEED_FL",
+            "BRAKE_MODULE.BRAKE_PRESSURE",
+            "PCM_CRUISE.ACCEL_NET",
+            "STEER_TORQUE_SENSOR.STEER_ANGLE",
+        ],
+        &|_, _| None,
+    );
+}
+
+#[test]
+fn wide_csv_matches_python_can_and_cantools_on_ford_like_fd_and_extended() {
+    wide_against_python(
+        "wide_csv_matches_python_can_and_cantools_on_ford_like_fd_and_extended",
+        "tests/data/dbc/ford_like.dbc",
+        &[
+            "WheelSpeed_CG1.WhlFl_W_Meas",
+            "Yaw_Data_FD1.VehYaw_W_Actl",
+            "Yaw_Data_FD1.Odometer_Dist",
+            "EngVehicleSpThrottle.EngAout_N_Actl",
+        ],
+        &|_, _| None,
+    );
+}
+
+#[test]
+fn wide_csv_matches_python_can_and_cantools_on_honda_like_mux() {
+    wide_against_python(
+        "wide_csv_matches_python_can_and_cantools_on_honda_like_mux",
+        "tests/data/dbc/honda_like.dbc",
+        &[
+            "WHEEL_SPEEDS.WHEEL_SPEED_RR",
+            "VSA_STATUS_MUX.BRAKE_PRESS_FL",
+            "VSA_STATUS_MUX.BRAKE_PRESS_RR",
+        ],
+        &|m, s| (m == "VSA_STATUS_MUX" && s == "MUX").then(|| vec![0, 1, 2]),
+    );
+}
+
+#[test]
+fn long_layout_of_all_signals_matches_cantools_frame_by_frame() {
+    let Some(py) = harness::python("long_layout_of_all_signals_matches_cantools_frame_by_frame")
+    else {
+        return;
+    };
+    let dbc = data("tests/data/dbc/honda_like.dbc");
+    let db = Database::load(&dbc).unwrap();
+    let mux = |m: &str, s: &str| (m == "VSA_STATUS_MUX" && s == "MUX").then(|| vec![0, 1, 2]);
+    let log = random_log(&db, 500, &mux, &mut Rng(3));
+    let out = canekf()
+        .args(["decode", "-", "--dbc"])
+        .arg(&dbc)
+        .write_stdin(log.clone())
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let text = String::from_utf8(out).unwrap();
+    let rows = parse_csv(&text);
+    assert_eq!(rows[0], ["t", "message", "signal", "value", "unit"]);
+    // The frames of the log that belong to the DBC, decoded by cantools.
+    let mut frames = Vec::new();
+    for l in log.lines() {
+        let (ts, rest) = l.split_once(") can0 ").unwrap();
+        let (id, hex) = rest.split_once('#').unwrap();
+        let id = u32::from_str_radix(id, 16).unwrap();
+        if let Some(m) = db.messages().iter().find(|m| m.id == id) {
+            let bytes: Vec<u8> = (0..hex.len() / 2)
+                .map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).unwrap())
+                .collect();
+            frames.push((ts[1..].to_string(), m.name.clone(), bytes));
+        }
+    }
+    let named: Vec<(String, Vec<u8>)> = frames.iter().map(|f| (f.1.clone(), f.2.clone())).collect();
+    let theirs = harness::cantools_decode(&py, &dbc, &named);
+    let mut expected = Vec::new();
+    for ((t, m, _), dec) in frames.iter().zip(&theirs) {
+        let dec = dec.as_ref().unwrap();
+        let msg = db.message(db.message_by_name(m).unwrap());
+        for s in &msg.signals {
+            if let Some((bits, _)) = dec.get(&s.name) {
+                expected.push((
+                    t.clone(),
+                    m.clone(),
+                    s.name.clone(),
+                    f64::from_bits(*bits),
+                    s.unit.clone(),
+                ));
+            }
+        }
+    }
+    assert_eq!(rows.len() - 1, expected.len(), "one row per decoded signal");
+    for (r, e) in rows[1..].iter().zip(&expected) {
+        assert_eq!(r[0], e.0);
+        assert_eq!((&r[1], &r[2]), (&e.1, &e.2));
+        assert_eq!(
+            r[3].parse::<f64>().unwrap(),
+            e.3,
+            "{}.{} at {}",
+            e.1,
+            e.2,
+            e.0
+        );
+        assert_eq!(r[4], e.4);
+    }
+}
+
+const LOG: &str = "\
+(1.000000) can0 1A0#E803D007B80BA00F
+(1.010000) can0 1B0#6400E803000000F5
+(1.020000) can0 1D0#D9AE
+(1.030000) can0 1C0#E8
+(1.040000) can0 1A0#E903D007B80BA00F
+";
+
+#[test]
+fn hand_checked_wide_output_holds_values_and_reports_short_frames() {
+    // WheelSpeed_FL = 0x03E8·0.01 = 10, then 0x03E9·0.01 = 10.01; BrakePressure 0x0064·0.01 = 1;
+    // LongAccel = 0xD9AE = −9810 → −9.81; VehicleSpeed's frame has 1 of its 4 bytes.
+    canekf()
+        .args(["decode", "-", "-s", "WheelSpeed_FL,Brake.BrakePressure", "-s", "LongAccel", "-s", "VehicleSpeed"])
+        .write_stdin(LOG)
+        .assert()
+        .success()
+        .stdout(
+            "t,WheelSpeeds.WheelSpeed_FL,Brake.BrakePressure,LongAccel.LongAccel,VehicleSpeed.VehicleSpeed\n\
+             1.000000,10,,,\n\
+             1.010000,10,1,,\n\
+             1.020000,10,1,-9.81,\n\
+             1.040000,10.01,1,-9.81,\n",
+        )
+        .stderr(predicate::str::contains("1 frame(s) of VehicleSpeed (id 0x1C0) shorter than its 4 bytes"))
+        .stderr(predicate::str::contains("t=1.030000 len 1"))
+        .stderr(predicate::str::contains("never appeared: VehicleSpeed.VehicleSpeed"));
+}
+
+#[test]
+fn fill_empty_and_relative_time() {
+    canekf()
+        .args([
+            "decode",
+            "-",
+            "-m",
+            "Brake,LongAccel",
+            "--fill",
+            "empty",
+            "--relative",
+        ])
+        .write_stdin(LOG)
+        .assert()
+        .success()
+        .stdout(
+            "t,Brake.BrakePressure,Brake.BrakeTorque,Brake.BrakeCounter,LongAccel.LongAccel\n\
+             0.010000,1,100,5,\n\
+             0.020000,,,,-9.81\n",
+        );
+}
+
+#[test]
+fn choices_show_value_table_text() {
+    let dbc = data("tests/data/dbc/honda_like.dbc");
+    // MUX = 2 (esp): ESP_MODE = bits 3..1 of byte 0 = 0b010 → 2 "off".
+    canekf()
+        .args([
+            "decode",
+            "-",
+            "--choices",
+            "--layout",
+            "long",
+            "-s",
+            "VSA_STATUS_MUX.MUX,ESP_MODE",
+            "--dbc",
+        ])
+        .arg(&dbc)
+        .write_stdin("(5.000000) can0 405#2400000000000000\n")
+        .assert()
+        .success()
+        .stdout(
+            "t,message,signal,value,unit\n\
+             5.000000,VSA_STATUS_MUX,MUX,esp,\n\
+             5.000000,VSA_STATUS_MUX,ESP_MODE,off,\n",
+        );
+}
+
+#[test]
+fn id_mask_matches_other_source_addresses() {
+    let dbc = data("tests/data/dbc/ford_like.dbc");
+    // EngVehicleSpThrottle is 0x0CFFFFFE; the same PGN from source 0x00 is 0x0CFFFF00.
+    // EngAout_N_Actl 7|13@0 (2 rpm/bit): byte 0 then the top 5 bits of byte 1: 0x01, 0x00 → raw 32 → 64 rpm.
+    let log = "(1.000000) can0 0CFFFF00#0100000000000000\n";
+    let args = ["decode", "-", "-s", "EngAout_N_Actl", "--dbc"];
+    canekf()
+        .args(args)
+        .arg(&dbc)
+        .write_stdin(log)
+        .assert()
+        .success()
+        .stdout("t,EngVehicleSpThrottle.EngAout_N_Actl\n")
+        .stderr(predicate::str::contains("none of its 1 frames matched"));
+    canekf()
+        .args(args)
+        .arg(&dbc)
+        .args(["--id-mask", "0x00FFFF00"])
+        .write_stdin(log)
+        .assert()
+        .success()
+        .stdout("t,EngVehicleSpThrottle.EngAout_N_Actl\n1.000000,64\n");
+}
+
+#[test]
+fn standard_and_extended_ids_are_different_messages() {
+    // 1A0 written as an extended id is not WheelSpeeds (a standard id).
+    canekf()
+        .args(["decode", "-", "-s", "WheelSpeed_FL"])
+        .write_stdin("(1.000000) can0 000001A0#E803D007B80BA00F\n")
+        .assert()
+        .success()
+        .stdout("t,WheelSpeeds.WheelSpeed_FL\n");
+}
+
+#[test]
+fn unknown_signal_is_a_usage_error() {
+    canekf()
+        .args(["decode", "-", "-s", "Brake.Nope"])
+        .write_stdin(LOG)
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains(
+            "message Brake has no signal Nope (it has: BrakePressure, BrakeTorque, BrakeCounter)",
+        ));
+    canekf()
+        .args(["decode", "-", "-m", "Nope"])
+        .write_stdin(LOG)
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("no message Nope"));
+}
+
+#[test]
+fn broken_dbc_names_the_line_and_lenient_mode_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let dbc = dir.path().join("broken.dbc");
+    let mut text = std::fs::read_to_string(data("dbc/canekf.dbc")).unwrap();
+    let line = text.lines().count() + 1;
+    text.push_str("SOME_TOOL_SECTION_ 1 2 \"three\";\n");
+    std::fs::write(&dbc, &text).unwrap();
+    canekf()
+        .args(["decode", "-", "-s", "WheelSpeed_FL", "--dbc"])
+        .arg(&dbc)
+        .write_stdin(LOG)
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains(format!(
+            "broken.dbc:{line}: DBC syntax error"
+        )))
+        .stderr(predicate::str::contains("--lenient-dbc"));
+    canekf()
+        .args([
+            "decode",
+            "-",
+            "-s",
+            "WheelSpeed_FL",
+            "--lenient-dbc",
+            "--dbc",
+        ])
+        .arg(&dbc)
+        .write_stdin(LOG)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("1.040000,10.01"))
+        .stderr(predicate::str::contains(format!(
+            "broken.dbc:{line}: dropped a line"
+        )))
+        .stderr(predicate::str::contains("SOME_TOOL_SECTION_"));
+}
+
+#[test]
+fn missing_dbc_file_is_reported() {
+    canekf()
+        .args(["decode", "-", "--dbc", "/nonexistent/x.dbc"])
+        .write_stdin(LOG)
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("/nonexistent/x.dbc"));
+}
+
+#[test]
+fn output_file_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o.csv");
+    canekf()
+        .args(["decode", "-", "-s", "LongAccel", "-o"])
+        .arg(&out)
+        .write_stdin(LOG)
+        .assert()
+        .success()
+        .stdout("");
+    assert_eq!(
+        std::fs::read_to_string(&out).unwrap(),
+        "t,LongAccel.LongAccel\n1.020000,-9.81\n"
+    );
+}
