@@ -163,6 +163,43 @@ fn is_fd_by_attribute(dbc: &Dbc, id: MessageId) -> Option<bool> {
     Some(text.ends_with("CAN_FD"))
 }
 
+/// Warn about signals that can be present in the same frame and share bits (cantools refuses
+/// such a DBC in its default strict mode; both still decode here, from the same bits).
+fn overlap_warnings(file: &str, msg: &str, signals: &[Signal], warnings: &mut Vec<String>) {
+    let covers: Vec<[u8; MAX_DATA]> = signals
+        .iter()
+        .map(|s| {
+            let mut c = [0u8; MAX_DATA];
+            s.layout.insert(&mut c, u64::MAX);
+            c
+        })
+        .collect();
+    let together = |a: &Signal, b: &Signal| match (&a.mux, &b.mux) {
+        (None, _) | (_, None) => true,
+        (Some(x), Some(y)) => {
+            x.multiplexor == y.multiplexor
+                && x.ranges
+                    .iter()
+                    .any(|&(l1, h1)| y.ranges.iter().any(|&(l2, h2)| l1 <= h2 && l2 <= h1))
+        }
+    };
+    let mut shown = 0;
+    for i in 0..signals.len() {
+        for j in i + 1..signals.len() {
+            let shared = covers[i].iter().zip(&covers[j]).any(|(a, b)| a & b != 0);
+            if shared && together(&signals[i], &signals[j]) {
+                shown += 1;
+                if shown <= 3 {
+                    warnings.push(format!(
+                        "{file}: signals {} and {} of message {msg} share bits",
+                        signals[i].name, signals[j].name
+                    ));
+                }
+            }
+        }
+    }
+}
+
 fn compile_dbc(
     dbc: &Dbc,
     name: &str,
@@ -380,6 +417,8 @@ fn compile_dbc(
             }
         }
 
+        overlap_warnings(name, &m.name, &signals, warnings);
+
         out.push(Message {
             name: m.name.clone(),
             id,
@@ -457,6 +496,22 @@ mod tests {
         let (msgs, w) = compile(&text, "x.dbc", false).unwrap();
         assert_eq!((msgs[0].id, msgs[0].extended), (419361278, true));
         assert_eq!(w.len(), 1, "{w:?}");
+    }
+
+    #[test]
+    fn overlapping_signals_warn_but_muxed_alternatives_do_not() {
+        let text = format!(
+            "{HEAD}BO_ 100 M: 8 A\n SG_ Sel M : 0|8@1+ (1,0) [0|0] \"\" A\n SG_ X m0 : 8|8@1+ (1,0) [0|0] \"\" A\n SG_ Y m1 : 8|8@1+ (1,0) [0|0] \"\" A\n SG_ P : 12|8@1+ (1,0) [0|0] \"\" A\n"
+        );
+        let (_, w) = compile(&text, "o.dbc", false).unwrap();
+        // P overlaps X and Y (both can be present with P); X and Y never appear together.
+        assert_eq!(w.len(), 2, "{w:?}");
+        assert!(
+            w.iter()
+                .all(|w| w.contains(" P ") || w.ends_with("P of message M share bits")),
+            "{w:?}"
+        );
+        assert!(!w.iter().any(|w| w.contains("X and Y")), "{w:?}");
     }
 
     #[test]

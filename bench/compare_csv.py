@@ -1,0 +1,19 @@
+"""Check that two wide CSVs hold the same rows: same header, same row count, timestamps within
+0.5 µs, every cell the same number (or both blank). Prints one line; exits 1 on a difference."""
+import csv
+import sys
+
+a, b = (open(p, newline="") for p in sys.argv[1:3])
+ra, rb = csv.reader(a), csv.reader(b)
+ha, hb = next(ra), next(rb)
+if ha != hb:
+    sys.exit(f"headers differ: {ha} vs {hb}")
+rows = 0
+for x, y in zip(ra, rb, strict=True):
+    rows += 1
+    if abs(float(x[0]) - float(y[0])) > 5e-7:
+        sys.exit(f"row {rows}: t {x[0]} vs {y[0]}")
+    for c, (u, v) in enumerate(zip(x[1:], y[1:], strict=True), 1):
+        if (u == "") != (v == "") or (u and float(u) != float(v)):
+            sys.exit(f"row {rows} column {ha[c]}: {u!r} vs {v!r}")
+print(f"outputs agree: {rows} rows, {len(ha) - 1} signals")
