@@ -17,7 +17,7 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 
-cargo build --release --quiet --manifest-path "$root/Cargo.toml"
+cargo build --release --quiet --manifest-path "$root/Cargo.toml" --bin canekf --example dbc_codec_bench
 bin="$root/target/release/canekf"
 "$PY" "$root/bench/gen_decode_bench.py" "$work" "$N"
 dbc="$work/bench.dbc"
@@ -49,10 +49,16 @@ t_py=$(best 1 "$PY" "$root/bench/decode_cantools.py" "$log" "$dbc" "$work/theirs
 t_long=$(best "$RUNS" "$bin" decode "$log" --dbc "$dbc" --layout long -o /dev/null)
 t_ctd=$(best 1 sh -c "\"$PY\" -m cantools decode --single-line \"$dbc\" < \"$log\" > /dev/null")
 
+# Codec only: frames already in memory (cantools on the first 200000 frames: per-frame cost).
+codec_ours=$("$root/target/release/examples/dbc_codec_bench" "$dbc" "$log" "${sigs[@]}")
+codec_py=$("$PY" "$root/bench/codec_cantools.py" "$dbc" "$log" 200000)
+
 size=$(stat -c %s "$log")
-"$PY" - "$N" "$size" "$t_ours" "$t_py" "$t_long" "$t_ctd" <<'PYEOF'
+"$PY" - "$N" "$size" "$t_ours" "$t_py" "$t_long" "$t_ctd" "$codec_ours" "$codec_py" <<'PYEOF'
 import sys
-n, size, ours, py, long_, ctd = (int(x) for x in sys.argv[1:])
+n, size, ours, py, long_, ctd = (int(x) for x in sys.argv[1:7])
+kv = lambda s: dict(p.split("=") for p in s.split())
+co, cp = kv(sys.argv[7]), kv(sys.argv[8])
 print(f"\ndecode throughput: {n} frames ({size / 1e6:.1f} MB candump log), 30-message DBC")
 print(f"{'':44}{'time [s]':>10}{'frames/s':>14}{'ratio':>10}")
 def row(name, ns, base):
@@ -64,5 +70,10 @@ row("  python-can + cantools + csv (script)", py, ours)
 print("every signal (long CSV / cantools text)")
 row("  canekf decode --layout long", long_, long_)
 row("  cantools decode --single-line", ctd, long_)
+print("codec only, frames in memory (every signal of each frame)")
+a, b = float(co["all_ns_per_frame"]), float(cp["all_ns_per_frame"])
+print(f"  {'canekf Database::decode_all':42}{a:>10.1f} ns/frame{'':>5}{1.0:>9.1f}x")
+print(f"  {'cantools db.decode_message':42}{b:>10.1f} ns/frame{'':>5}{b / a:>9.1f}x")
+print(f"  (canekf, the three chosen signals only: {float(co['three_ns_per_frame']):.1f} ns/frame incl. id lookup)")
 print(f"\npython-can + cantools takes {py / ours:.0f}x as long as canekf for the same CSV.")
 PYEOF

@@ -18,6 +18,7 @@ use crate::error::{Error, Result};
 use crate::frame::{Frame, MAX_DATA};
 use layout::{Layout, sign_extend};
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 use std::path::Path;
 
 pub use args::{DbcArgs, parse_mask};
@@ -151,9 +152,28 @@ pub struct Database {
     /// Standard ids (masked) → message index + 1 (0 = none).
     std_index: Vec<u32>,
     /// Extended ids (masked) → message index.
-    ext_index: HashMap<u32, usize>,
+    ext_index: HashMap<u32, usize, BuildHasherDefault<IdHasher>>,
     id_mask: u32,
     warnings: Vec<String>,
+}
+
+/// A multiplicative hash for CAN ids: they are not attacker-chosen keys, and SipHash would cost
+/// more than the rest of a lookup.
+#[derive(Default, Clone, Copy, Debug)]
+struct IdHasher(u64);
+
+impl Hasher for IdHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0.rotate_left(8) ^ b as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        }
+    }
+    fn write_u32(&mut self, i: u32) {
+        self.0 = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
 }
 
 /// Options for [`Database::load_with`] / [`Database::parse_with`].
@@ -197,7 +217,7 @@ impl Database {
         let mut db = Database {
             messages,
             std_index: Vec::new(),
-            ext_index: HashMap::new(),
+            ext_index: HashMap::default(),
             id_mask: u32::MAX,
             warnings,
         };
@@ -405,6 +425,26 @@ impl Database {
         &self.messages[h.message].signals[h.signal].unit
     }
 
+    /// The conversion of a signal's values to the estimator's SI unit for `q`, from
+    /// `unit_override` when given (the `--wheel-speed-unit`-style flag), else from the DBC unit.
+    /// The error names the signal, the unit and the flag that overrides it.
+    pub fn si_conversion(
+        &self,
+        h: SignalHandle,
+        q: units::Quantity,
+        wheel_radius_m: f64,
+        unit_override: Option<&str>,
+    ) -> Result<units::Conversion> {
+        let unit = unit_override.unwrap_or(self.unit(h));
+        units::to_si(unit, q, wheel_radius_m).map_err(|e| {
+            Error::input(format!(
+                "signal {}.{}: {e}",
+                self.messages[h.message].name,
+                self.signal_def(h).name
+            ))
+        })
+    }
+
     /// Encode physical values into a frame of message `message` (other bits zero). Values are
     /// rounded to the signal's resolution and clamped to its raw range. The frame has the
     /// message's id, id type and declared length (an FD frame when the message is CAN FD).
@@ -599,6 +639,48 @@ BO_ 2364540158 EEC1: 8 Vector__XXX
             assert_eq!(db.unit(h), u, "{s}");
         }
         assert!(db.warnings().is_empty(), "{:?}", db.warnings());
+    }
+
+    #[test]
+    fn si_conversion_names_signal_and_flag() {
+        let db = db();
+        let h = db.signal("Moto.MS10").unwrap(); // km/h
+        let c = db
+            .si_conversion(h, units::Quantity::WheelSpeed, 0.3, None)
+            .unwrap();
+        assert!((c.apply(36.0) - 10.0 / 0.3).abs() < 1e-12);
+        let e = db
+            .si_conversion(
+                db.signal("M16").unwrap(),
+                units::Quantity::Pressure,
+                0.3,
+                None,
+            )
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("Moto.M16") && e.contains("--brake-unit"), "{e}");
+        let c = db
+            .si_conversion(
+                db.signal("M16").unwrap(),
+                units::Quantity::Pressure,
+                0.3,
+                Some("kPa"),
+            )
+            .unwrap();
+        assert_eq!(c.factor, 0.01);
+    }
+
+    #[test]
+    fn cp1252_dbc_files_load() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("cp.dbc");
+        // "°C" in cp1252 is 0xB0 0x43, which is not valid UTF-8.
+        let mut bytes = b"VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: A\n\nBO_ 1 T: 1 A\n SG_ Temp : 0|8@1+ (1,-40) [0|0] \"".to_vec();
+        bytes.extend_from_slice(&[0xB0, b'C']);
+        bytes.extend_from_slice(b"\" A\n");
+        std::fs::write(&p, &bytes).unwrap();
+        let db = Database::load(&p).unwrap();
+        assert_eq!(db.unit(db.signal("Temp").unwrap()), "°C");
     }
 
     #[test]
