@@ -18,11 +18,12 @@ pub struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
+#[allow(clippy::large_enum_variant)] // parsed once; boxing buys nothing
 pub enum Command {
     /// Simulate a closed-loop braking run and write it as a CAN log plus ground truth.
     Simulate(commands::simulate::Args),
     /// Decode a CAN log with a DBC and estimate slip, friction, speed and mass.
-    Estimate(Box<commands::estimate::Args>),
+    Estimate(commands::estimate::Args),
 }
 
 #[cfg(test)]

@@ -10,8 +10,10 @@ pub mod ekf;
 pub mod error;
 pub mod frame;
 pub mod logfmt;
+pub mod pipeline;
 pub mod sim;
 pub mod surface;
+pub mod track;
 pub mod vehicle;
 
 pub use error::{Error, Result};

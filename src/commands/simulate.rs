@@ -1,9 +1,325 @@
-//! `canekf simulate`. PLACEHOLDER.
-use crate::error::Result;
+//! `canekf simulate`: a closed-loop braking run written as a CAN log (through the DBC encoder
+//! and the log writers every other command uses) plus a ground-truth CSV.
+
+use crate::dbc::{Database, SignalHandle};
+use crate::error::{Error, Result};
+use crate::frame::Record;
+use crate::logfmt::{self, Format, LogWriter};
+use crate::sim::{self, BrakeMode, Sample, SensorKind, SensorSpec, SimConfig, TruthRow};
+use crate::surface::Surface;
+use crate::vehicle::Vehicle;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+const AFTER_HELP: &str = "\
+Examples:
+  canekf simulate -o run.log --truth truth.csv
+  canekf simulate --surface snow --mass 420 --seed 7 -o snow.log --truth snow.csv
+  canekf simulate --sensors wheel-speeds,brake,accel --noise wheel-speeds=0.5 -o run.log
+  canekf simulate -o - | canekf estimate -
+
+The log carries the bundled DBC's messages (dbc/canekf.dbc): WheelSpeeds (FL is the braked
+wheel, the others roll freely at v/r), Brake (pressure, torque), and with --sensors also
+VehicleSpeed and LongAccel. Timestamps start at --start-time; the truth CSV
+(t,omega,v,slip,mu,mass,brake_torque,brake_pressure,surface, SI units) has one row per
+wheel-speed frame on the same time base. The same seed gives byte-identical output.";
 
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+#[command(after_help = AFTER_HELP)]
+pub struct Args {
+    /// Output log; the suffix picks the format (.log candump, .asc Vector ASC); `-` = stdout (candump).
+    #[arg(short, long, default_value = "-")]
+    pub output: String,
+    /// Log format, overriding the suffix.
+    #[arg(long, value_enum)]
+    pub format: Option<Format>,
+    /// Ground-truth CSV.
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    /// Road surface.
+    #[arg(long, value_enum, default_value = "dry-asphalt")]
+    pub surface: Surface,
+    /// Scale on the surface's friction curve.
+    #[arg(long, default_value_t = 1.0)]
+    pub friction_scale: f64,
+    /// True quarter-vehicle mass in kg [default: mass_kg of the vehicle file].
+    #[arg(long)]
+    pub mass: Option<f64>,
+    /// Vehicle file (TOML); see `canekf estimate --help` for its keys.
+    #[arg(long)]
+    pub vehicle: Option<PathBuf>,
+    /// Initial speed in m/s.
+    #[arg(long)]
+    pub v0: Option<f64>,
+    /// Brake mode: PID slip control or an open-loop pressure ramp.
+    #[arg(long, value_enum, default_value = "pid")]
+    pub brake: BrakeMode,
+    /// Target slip of the PID controller [default: per surface].
+    #[arg(long)]
+    pub target_slip: Option<f64>,
+    /// Pressure ramp rate in bar/s for --brake ramp.
+    #[arg(long)]
+    pub ramp_rate: Option<f64>,
+    /// Free rolling before the brake is applied, in s.
+    #[arg(long)]
+    pub brake_onset: Option<f64>,
+    /// Longest run in s (it also stops when v falls below --v-stop).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Stop when the vehicle speed falls below this, in m/s.
+    #[arg(long)]
+    pub v_stop: Option<f64>,
+    /// Sensors to put on the bus (comma-separated).
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "wheel-speeds,brake"
+    )]
+    pub sensors: Vec<SensorKind>,
+    /// Sensor rate, KIND=HZ (repeatable), e.g. vehicle-speed=10.
+    #[arg(long, value_parser = parse_kind_value)]
+    pub rate: Vec<(SensorKind, f64)>,
+    /// Sensor white-noise standard deviation in SI units, KIND=SD (repeatable).
+    #[arg(long, value_parser = parse_kind_value)]
+    pub noise: Vec<(SensorKind, f64)>,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Interface (candump) or channel (ASC) name written in the log.
+    #[arg(long, default_value = "can0")]
+    pub iface: String,
+    /// Timestamp of the first sample, in seconds (e.g. a Unix time).
+    #[arg(long, default_value_t = 0.0)]
+    pub start_time: f64,
+}
 
-pub fn run(_a: &Args) -> Result<()> {
-    Ok(())
+fn parse_kind_value(s: &str) -> std::result::Result<(SensorKind, f64), String> {
+    use clap::ValueEnum;
+    let (k, v) = s
+        .split_once('=')
+        .ok_or_else(|| format!("expected KIND=VALUE, got `{s}`"))?;
+    let kind = SensorKind::from_str(k, true).map_err(|_| {
+        format!("unknown sensor `{k}` (expected wheel-speeds, brake, vehicle-speed or accel)")
+    })?;
+    let value: f64 = v.parse().map_err(|_| format!("`{v}` is not a number"))?;
+    if !(value.is_finite() && value >= 0.0) {
+        return Err(format!("`{v}` must be a non-negative number"));
+    }
+    Ok((kind, value))
+}
+
+impl Args {
+    /// The simulation configuration these arguments describe.
+    pub fn config(&self, vehicle: &Vehicle) -> Result<SimConfig> {
+        let mut c = SimConfig::for_surface(self.surface);
+        c.mass_kg = self.mass.unwrap_or(vehicle.mass_kg);
+        c.friction_scale = self.friction_scale;
+        c.brake = self.brake;
+        c.seed = self.seed;
+        if let Some(x) = self.v0 {
+            c.v0 = x;
+        }
+        if let Some(x) = self.target_slip {
+            c.target_slip = x;
+        }
+        if let Some(x) = self.ramp_rate {
+            c.ramp_bar_per_s = x;
+        }
+        if let Some(x) = self.brake_onset {
+            c.brake_onset_s = x;
+        }
+        if let Some(x) = self.duration {
+            c.duration_s = x;
+        }
+        if let Some(x) = self.v_stop {
+            c.v_stop = x;
+        }
+        let defaults = SimConfig::default_sensors();
+        c.sensors = self
+            .sensors
+            .iter()
+            .map(|k| {
+                let mut s = defaults
+                    .iter()
+                    .copied()
+                    .find(|d| d.kind == *k)
+                    .unwrap_or(SensorSpec {
+                        kind: *k,
+                        rate_hz: 100.0,
+                        noise_sd: 0.0,
+                    });
+                if let Some((_, r)) = self.rate.iter().rev().find(|(kk, _)| kk == k) {
+                    s.rate_hz = *r;
+                }
+                if let Some((_, n)) = self.noise.iter().rev().find(|(kk, _)| kk == k) {
+                    s.noise_sd = *n;
+                }
+                s
+            })
+            .collect();
+        if !c.sensors.iter().any(|s| s.kind == SensorKind::WheelSpeeds) {
+            return Err(Error::input("--sensors must include wheel-speeds"));
+        }
+        for s in &c.sensors {
+            if !(s.rate_hz > 0.0 && s.rate_hz <= 10_000.0) {
+                return Err(Error::input(format!(
+                    "--rate for {:?} must be in (0, 10000] Hz, got {}",
+                    s.kind, s.rate_hz
+                )));
+            }
+        }
+        let positive = [
+            ("--mass", c.mass_kg),
+            ("--v0", c.v0),
+            ("--duration", c.duration_s),
+            ("--friction-scale", c.friction_scale),
+        ];
+        for (flag, x) in positive {
+            if !(x.is_finite() && x > 0.0) {
+                return Err(Error::input(format!("{flag} must be positive, got {x}")));
+            }
+        }
+        if !(c.target_slip > 0.0 && c.target_slip < 1.0) {
+            return Err(Error::input(format!(
+                "--target-slip must be in (0, 1), got {}",
+                c.target_slip
+            )));
+        }
+        if !(self.start_time.is_finite() && self.start_time >= 0.0) {
+            return Err(Error::input("--start-time must be a non-negative number"));
+        }
+        Ok(c)
+    }
+}
+
+/// The bundled DBC's signals that the simulator writes.
+struct Encoder {
+    db: Database,
+    wheels: [SignalHandle; 4],
+    pressure: SignalHandle,
+    torque: SignalHandle,
+    counter: SignalHandle,
+    speed: SignalHandle,
+    accel: SignalHandle,
+    brake_count: u64,
+}
+
+impl Encoder {
+    fn new() -> Result<Encoder> {
+        let db = Database::bundled();
+        let h = |s: &str| db.signal(s);
+        Ok(Encoder {
+            wheels: [
+                h("WheelSpeeds.WheelSpeed_FL")?,
+                h("WheelSpeeds.WheelSpeed_FR")?,
+                h("WheelSpeeds.WheelSpeed_RL")?,
+                h("WheelSpeeds.WheelSpeed_RR")?,
+            ],
+            pressure: h("Brake.BrakePressure")?,
+            torque: h("Brake.BrakeTorque")?,
+            counter: h("Brake.BrakeCounter")?,
+            speed: h("VehicleSpeed.VehicleSpeed")?,
+            accel: h("LongAccel.LongAccel")?,
+            brake_count: 0,
+            db,
+        })
+    }
+
+    fn frame(&mut self, s: &Sample) -> Result<crate::frame::Frame> {
+        let (msg, values): (usize, Vec<(usize, f64)>) = match s.kind {
+            SensorKind::WheelSpeeds => (
+                self.wheels[0].message,
+                (0..4)
+                    .map(|i| (self.wheels[i].signal, s.values[i]))
+                    .collect(),
+            ),
+            SensorKind::Brake => {
+                let c = (self.brake_count % 16) as f64;
+                self.brake_count += 1;
+                (
+                    self.pressure.message,
+                    vec![
+                        (self.pressure.signal, s.values[0]),
+                        (self.torque.signal, s.values[1]),
+                        (self.counter.signal, c),
+                    ],
+                )
+            }
+            SensorKind::VehicleSpeed => {
+                (self.speed.message, vec![(self.speed.signal, s.values[0])])
+            }
+            SensorKind::Accel => (self.accel.message, vec![(self.accel.signal, s.values[0])]),
+        };
+        self.db.encode(msg, &values)
+    }
+}
+
+/// Timestamps are whole microseconds (what candump and ASC carry).
+fn stamp_ns(start: f64, t: f64) -> u64 {
+    ((start + t) * 1e6).round() as u64 * 1000
+}
+
+pub fn run(a: &Args) -> Result<()> {
+    let vehicle = Vehicle::load(a.vehicle.as_deref())?;
+    let cfg = a.config(&vehicle)?;
+    let mut enc = Encoder::new()?;
+    let mut log: Box<dyn LogWriter> = logfmt::create(&a.output, a.format)?;
+    let mut truth = match &a.truth {
+        Some(p) => Some(
+            csv::Writer::from_path(p)
+                .map_err(|e| Error::other(format!("creating {}: {e}", p.display())))?,
+        ),
+        None => None,
+    };
+    let channel: Arc<str> = Arc::from(a.iface.as_str());
+    let out_name = if a.output == "-" {
+        "standard output"
+    } else {
+        a.output.as_str()
+    };
+    let mut err: Option<Error> = None;
+    let mut on_sample = |s: &Sample| {
+        if err.is_some() {
+            return;
+        }
+        let r = enc.frame(s).and_then(|frame| {
+            let rec = Record {
+                t_ns: stamp_ns(a.start_time, s.t),
+                channel: channel.clone(),
+                frame,
+                dir: None,
+            };
+            log.write(&rec)
+                .map_err(|e| Error::io(format!("writing {out_name}"), e))
+        });
+        if let Err(e) = r {
+            err = Some(e);
+        }
+    };
+    let mut truth_err: Option<Error> = None;
+    let mut on_truth = |row: &TruthRow| {
+        if let (Some(w), None) = (truth.as_mut(), &truth_err) {
+            let mut r = *row;
+            r.t = stamp_ns(a.start_time, row.t) as f64 * 1e-9;
+            if let Err(e) = w.serialize(r) {
+                truth_err = Some(Error::other(format!("writing truth CSV: {e}")));
+            }
+        }
+    };
+    sim::run(&cfg, &vehicle, &mut on_sample, &mut on_truth);
+    let fin = log
+        .finish()
+        .map_err(|e| Error::io(format!("writing {out_name}"), e));
+    if let Some(w) = truth.as_mut() {
+        w.flush()
+            .map_err(|e| Error::io("writing truth CSV".to_string(), e))?;
+    }
+    if let Some(e) = err {
+        return Err(e);
+    }
+    if let Some(e) = truth_err {
+        return Err(e);
+    }
+    fin
 }

@@ -1,0 +1,278 @@
+//! The stages after the source, shared by `estimate` (files) and `monitor` (live):
+//! records → [`Decoder`] → [`Measurement`]s → [`Estimator`] → [`TrackSink`]s.
+
+use crate::dbc::units::{self, Conversion, Quantity};
+use crate::dbc::{Database, SignalHandle};
+use crate::ekf::{Estimate, Estimator, MeasKind, Measurement};
+use crate::error::{Error, LineError, Result};
+use crate::frame::{FrameKind, Record};
+use crate::track::TrackSink;
+use std::collections::HashMap;
+
+/// Which DBC signal feeds which measurement, with unit overrides.
+#[derive(Clone, Debug, Default)]
+pub struct SignalSpec {
+    /// `MSG.SIG` of the braked wheel's speed.
+    pub wheel_speed: String,
+    /// `MSG.SIG` of the brake pressure (multiplied by the brake gain) …
+    pub brake_pressure: Option<String>,
+    /// … or of the brake torque.
+    pub brake_torque: Option<String>,
+    pub vehicle_speed: Option<String>,
+    pub accel: Option<String>,
+    /// Unit overrides, used instead of the DBC's unit string.
+    pub wheel_speed_unit: Option<String>,
+    pub brake_unit: Option<String>,
+    pub vehicle_speed_unit: Option<String>,
+    pub accel_unit: Option<String>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Binding {
+    handle: SignalHandle,
+    kind: MeasKind,
+    conv: Conversion,
+}
+
+/// Turns frames into SI measurements for the estimator.
+pub struct Decoder {
+    db: Database,
+    by_message: HashMap<usize, Vec<Binding>>,
+}
+
+impl Decoder {
+    /// Resolve the signals of `spec` in `db`; `brake_gain` (N·m/bar) converts pressure to
+    /// torque and `wheel_radius` converts linear wheel-speed units.
+    pub fn new(
+        db: Database,
+        spec: &SignalSpec,
+        brake_gain: f64,
+        wheel_radius: f64,
+    ) -> Result<Self> {
+        let mut by_message: HashMap<usize, Vec<Binding>> = HashMap::new();
+        let mut bind = |name: &str,
+                        q: Quantity,
+                        kind: MeasKind,
+                        unit_override: Option<&String>,
+                        flag: &str,
+                        gain: f64|
+         -> Result<()> {
+            let handle = db.signal(name)?;
+            let unit = unit_override
+                .map(String::as_str)
+                .unwrap_or_else(|| db.unit(handle));
+            let c = units::to_si(unit, q, wheel_radius).map_err(|e| {
+                Error::input(format!(
+                    "signal {name}: {e} (override the unit with {flag})"
+                ))
+            })?;
+            let conv = Conversion {
+                factor: c.factor * gain,
+                offset: c.offset * gain,
+            };
+            by_message
+                .entry(handle.message)
+                .or_default()
+                .push(Binding { handle, kind, conv });
+            Ok(())
+        };
+        bind(
+            &spec.wheel_speed,
+            Quantity::WheelSpeed,
+            MeasKind::WheelSpeed,
+            spec.wheel_speed_unit.as_ref(),
+            "--wheel-speed-unit",
+            1.0,
+        )?;
+        match (&spec.brake_pressure, &spec.brake_torque) {
+            (Some(_), Some(_)) => {
+                return Err(Error::input(
+                    "give either --brake-pressure or --brake-torque, not both",
+                ));
+            }
+            (Some(p), None) => bind(
+                p,
+                Quantity::Pressure,
+                MeasKind::BrakeTorque,
+                spec.brake_unit.as_ref(),
+                "--brake-unit",
+                brake_gain,
+            )?,
+            (None, Some(t)) => bind(
+                t,
+                Quantity::Torque,
+                MeasKind::BrakeTorque,
+                spec.brake_unit.as_ref(),
+                "--brake-unit",
+                1.0,
+            )?,
+            (None, None) => {
+                return Err(Error::input(
+                    "a brake signal is needed: --brake-pressure MSG.SIG or --brake-torque MSG.SIG",
+                ));
+            }
+        }
+        if let Some(s) = &spec.vehicle_speed {
+            bind(
+                s,
+                Quantity::Speed,
+                MeasKind::VehicleSpeed,
+                spec.vehicle_speed_unit.as_ref(),
+                "--vehicle-speed-unit",
+                1.0,
+            )?;
+        }
+        if let Some(s) = &spec.accel {
+            bind(
+                s,
+                Quantity::Accel,
+                MeasKind::Accel,
+                spec.accel_unit.as_ref(),
+                "--accel-unit",
+                1.0,
+            )?;
+        }
+        Ok(Decoder { db, by_message })
+    }
+
+    /// The measurements in one record (none when the frame is not one of the bound messages).
+    /// Returns `true` when the frame belonged to a bound message.
+    pub fn decode(&self, rec: &Record, out: &mut Vec<Measurement>) -> bool {
+        if rec.frame.kind != FrameKind::Data {
+            return false;
+        }
+        let Some(msg) = self.db.message_for(&rec.frame) else {
+            return false;
+        };
+        let Some(bindings) = self.by_message.get(&msg) else {
+            return false;
+        };
+        let t = rec.t();
+        for b in bindings {
+            if let Some(raw) = self.db.decode(b.handle, &rec.frame) {
+                let value = raw * b.conv.factor + b.conv.offset;
+                if value.is_finite() {
+                    out.push(Measurement {
+                        t,
+                        kind: b.kind,
+                        value,
+                    });
+                }
+            }
+        }
+        true
+    }
+}
+
+/// Counters of one run, for the summary.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Stats {
+    /// Frames read from the source.
+    pub frames_read: u64,
+    /// Frames of the bound messages (decoded into measurements).
+    pub frames_decoded: u64,
+    /// Lines the reader rejected.
+    pub lines_rejected: u64,
+    /// Measurements given to the estimator.
+    pub measurements: u64,
+    /// Track rows written.
+    pub rows: u64,
+    /// Measurements whose time ran backwards (dropped).
+    pub out_of_order: u64,
+}
+
+/// Runs records through the decoder and the estimator into the sinks.
+pub struct Pipeline<'a> {
+    pub decoder: Decoder,
+    pub estimator: Box<dyn Estimator + 'a>,
+    pub sinks: Vec<Box<dyn TrackSink + 'a>>,
+    pub stats: Stats,
+    /// The last estimate produced.
+    pub last: Option<Estimate>,
+    /// Rejected lines shown on stderr before only counting them.
+    pub show_rejected: u64,
+    /// Stop at the first rejected line.
+    pub strict: bool,
+    last_t: f64,
+    buf: Vec<Measurement>,
+}
+
+impl<'a> Pipeline<'a> {
+    pub fn new(decoder: Decoder, estimator: Box<dyn Estimator + 'a>) -> Self {
+        Pipeline {
+            decoder,
+            estimator,
+            sinks: Vec::new(),
+            stats: Stats::default(),
+            last: None,
+            show_rejected: 5,
+            strict: false,
+            last_t: f64::NEG_INFINITY,
+            buf: Vec::new(),
+        }
+    }
+
+    /// Feed one item of a reader. A rejected line is counted (and shown while fewer than
+    /// `show_rejected` were), or returned as an error with `strict`.
+    pub fn push(&mut self, item: std::result::Result<Record, LineError>) -> Result<()> {
+        match item {
+            Ok(rec) => self.record(&rec),
+            Err(e) => {
+                self.stats.lines_rejected += 1;
+                if self.strict {
+                    return Err(Error::Line(e));
+                }
+                if self.stats.lines_rejected <= self.show_rejected {
+                    eprintln!("canekf: warning: {e}");
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Feed one record.
+    pub fn record(&mut self, rec: &Record) -> Result<()> {
+        self.stats.frames_read += 1;
+        self.buf.clear();
+        if !self.decoder.decode(rec, &mut self.buf) {
+            return Ok(());
+        }
+        self.stats.frames_decoded += 1;
+        for i in 0..self.buf.len() {
+            let m = self.buf[i];
+            if m.t < self.last_t {
+                self.stats.out_of_order += 1;
+                continue;
+            }
+            self.last_t = m.t;
+            self.stats.measurements += 1;
+            if let Some(e) = self.estimator.step(&m) {
+                for s in &mut self.sinks {
+                    s.row(&e)
+                        .map_err(|err| Error::io(format!("writing {}", s.name()), err))?;
+                }
+                self.stats.rows += 1;
+                self.last = Some(e);
+            }
+        }
+        Ok(())
+    }
+
+    /// Flush every sink (live commands call this periodically).
+    pub fn flush(&mut self) -> Result<()> {
+        for s in &mut self.sinks {
+            s.flush()
+                .map_err(|err| Error::io(format!("writing {}", s.name()), err))?;
+        }
+        Ok(())
+    }
+
+    /// Flush and close every sink.
+    pub fn finish(&mut self) -> Result<()> {
+        for s in &mut self.sinks {
+            s.finish()
+                .map_err(|err| Error::io(format!("writing {}", s.name()), err))?;
+        }
+        Ok(())
+    }
+}
