@@ -1,0 +1,154 @@
+//! simulate → CAN log → DBC decode → estimator → track, through the CLI; and the simulated log
+//! read back by independent peers (python-can's candump reader + cantools).
+
+mod common;
+use common::{canekf, col, python, read_csv, run_ok};
+use std::path::Path;
+
+/// Simulate `surface` (true mass 350 kg) and estimate it with the initial mass guess `guess`.
+/// Returns (final mass estimate, final mass sd, true mass).
+fn simulate_and_estimate(dir: &Path, surface: &str, guess: f64) -> (f64, f64, f64) {
+    let log = dir.join(format!("{surface}.log"));
+    let truth = dir.join(format!("{surface}-truth.csv"));
+    let track = dir.join(format!("{surface}-track.csv"));
+    run_ok(
+        canekf()
+            .args(["simulate", "--surface", surface, "--seed", "11", "-o"])
+            .arg(&log)
+            .arg("--truth")
+            .arg(&truth),
+    );
+    let car = dir.join("car.toml");
+    std::fs::write(&car, format!("mass_kg = {guess:?}\n")).unwrap();
+    run_ok(
+        canekf()
+            .arg("estimate")
+            .arg(&log)
+            .args(["--surface", surface, "--vehicle"])
+            .arg(&car)
+            .arg("-o")
+            .arg(&track),
+    );
+    let (h, rows) = read_csv(&track);
+    let (th, trows) = read_csv(&truth);
+    assert_eq!(rows.len(), trows.len(), "one track row per wheel-speed frame");
+    let last = rows.last().unwrap();
+    let true_mass = trows.last().unwrap()[col(&th, "mass")];
+    // Track and truth share the time base.
+    assert_eq!(last[col(&h, "t")], trows.last().unwrap()[col(&th, "t")]);
+    (last[col(&h, "mass")], last[col(&h, "mass_sd")], true_mass)
+}
+
+#[test]
+fn dry_asphalt_mass_within_2_percent_from_30_percent_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let (m, sd, truth) = simulate_and_estimate(dir.path(), "dry-asphalt", 350.0 * 1.3);
+    let err = (m - truth) / truth;
+    eprintln!("dry-asphalt: mass {m:.2} ± {sd:.2} kg, truth {truth}, error {:+.3}%", err * 100.0);
+    assert!(err.abs() < 0.02, "mass {m} vs {truth}");
+}
+
+#[test]
+fn every_surface_mass_estimate_from_30_percent_low() {
+    let dir = tempfile::tempdir().unwrap();
+    for s in ["dry-asphalt", "wet-asphalt", "cobblestone", "snow"] {
+        let (m, sd, truth) = simulate_and_estimate(dir.path(), s, 350.0 * 0.7);
+        let err = (m - truth) / truth;
+        eprintln!("{s}: mass {m:.2} ± {sd:.2} kg, truth {truth}, error {:+.3}%", err * 100.0);
+        assert!(m.is_finite() && sd.is_finite() && sd > 0.0);
+        assert!(err.abs() < 0.05, "{s}: mass {m} vs {truth}");
+    }
+}
+
+#[test]
+fn same_seed_gives_byte_identical_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut outs = Vec::new();
+    for i in 0..2 {
+        let log = dir.path().join(format!("{i}.log"));
+        let truth = dir.path().join(format!("{i}.csv"));
+        run_ok(
+            canekf()
+                .args(["simulate", "--seed", "5", "-o"])
+                .arg(&log)
+                .arg("--truth")
+                .arg(&truth),
+        );
+        outs.push((std::fs::read(&log).unwrap(), std::fs::read(&truth).unwrap()));
+    }
+    assert!(!outs[0].0.is_empty());
+    assert_eq!(outs[0], outs[1]);
+    let log = dir.path().join("other.log");
+    run_ok(canekf().args(["simulate", "--seed", "6", "-o"]).arg(&log));
+    assert_ne!(std::fs::read(&log).unwrap(), outs[0].0);
+}
+
+/// The simulated log, read by python-can's candump reader and decoded by cantools with the
+/// bundled DBC, gives the wheel speeds the simulator produced, within the DBC's quantisation.
+#[test]
+fn simulated_log_reads_back_in_cantools() {
+    let Some(py) = python("simulated_log_reads_back_in_cantools") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.log");
+    let args = ["canekf", "simulate", "--surface", "wet-asphalt", "--seed", "3", "-o"];
+    run_ok(canekf().args(&args[1..]).arg(&log));
+
+    // What the simulator produced before quantisation, through the library with the same
+    // arguments.
+    let cli = <canekf::cli::Cli as clap::Parser>::try_parse_from(args.iter().copied().chain(["x.log"]))
+        .unwrap();
+    let canekf::cli::Command::Simulate(a) = cli.command else {
+        panic!("not simulate")
+    };
+    let vehicle = canekf::vehicle::Vehicle::default();
+    let cfg = a.config(&vehicle).unwrap();
+    let mut wheel = Vec::new();
+    canekf::sim::run(
+        &cfg,
+        &vehicle,
+        &mut |s| {
+            if s.kind == canekf::sim::SensorKind::WheelSpeeds {
+                wheel.push(*s)
+            }
+        },
+        &mut |_| {},
+    );
+
+    let script = r#"
+import sys, can, cantools
+db = cantools.database.load_file(sys.argv[1])
+msg = db.get_message_by_name("WheelSpeeds")
+for m in can.CanutilsLogReader(sys.argv[2]):
+    if m.arbitration_id == msg.frame_id and not m.is_extended_id:
+        d = msg.decode(m.data)
+        print("%.6f,%r,%r,%r,%r" % (m.timestamp, d["WheelSpeed_FL"], d["WheelSpeed_FR"], d["WheelSpeed_RL"], d["WheelSpeed_RR"]))
+"#;
+    let dbc = Path::new(env!("CARGO_MANIFEST_DIR")).join("dbc/canekf.dbc");
+    let out = run_ok(
+        std::process::Command::new(py)
+            .arg("-c")
+            .arg(script)
+            .arg(&dbc)
+            .arg(&log),
+    );
+    let rows: Vec<Vec<f64>> = out
+        .lines()
+        .map(|l| l.split(',').map(|f| f.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), wheel.len(), "frame count");
+    let lsb = 0.01;
+    for (r, s) in rows.iter().zip(&wheel) {
+        assert!((r[0] - s.t).abs() < 1e-6, "timestamp {} vs {}", r[0], s.t);
+        for i in 0..4 {
+            assert!(
+                (r[1 + i] - s.values[i]).abs() <= lsb / 2.0 + 1e-9,
+                "t={} wheel {i}: cantools {} vs simulated {}",
+                s.t,
+                r[1 + i],
+                s.values[i]
+            );
+        }
+    }
+}
