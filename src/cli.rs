@@ -23,6 +23,10 @@ pub enum Command {
     Simulate(commands::simulate::Args),
     /// Decode a CAN log with a DBC and estimate slip, friction, speed and mass.
     Estimate(Box<commands::estimate::Args>),
+    /// Convert a log between candump and Vector ASC.
+    Convert(commands::convert::Args),
+    /// Show what is in a log: format, buses, time span, frames per id, rejected lines.
+    Info(commands::info::Args),
 }
 
 #[cfg(test)]

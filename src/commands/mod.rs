@@ -1,6 +1,8 @@
 //! One module per subcommand: each turns its arguments into a checked configuration and runs it.
 
+pub mod convert;
 pub mod estimate;
+pub mod info;
 pub mod simulate;
 
 use crate::cli::{Cli, Command};
@@ -11,5 +13,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Simulate(a) => simulate::run(&a),
         Command::Estimate(a) => estimate::run(&a),
+        Command::Convert(a) => convert::run(&a),
+        Command::Info(a) => info::run(&a),
     }
 }

@@ -50,34 +50,57 @@ impl InputArgs {
     /// The bus selection as a matcher; `None` when every bus is read.
     pub fn selector(&self) -> Option<BusSelector> {
         if let Some(name) = &self.iface {
-            let alt = name
-                .strip_prefix("can")
-                .and_then(|n| n.parse::<u32>().ok())
-                .map(|k| (k + 1).to_string());
-            Some(BusSelector {
-                label: format!("interface {name}"),
-                names: [Some(name.clone()), alt],
-            })
+            Some(BusSelector::Iface(name.clone()))
         } else {
-            self.channel.map(|n| BusSelector {
-                label: format!("channel {n}"),
-                names: [Some(n.to_string()), Some(format!("can{}", n - 1))],
-            })
+            self.channel.map(BusSelector::Channel)
         }
     }
 }
 
-/// Matches a record's channel against `--iface` / `--channel`.
+/// `--iface NAME` or `--channel N`.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct BusSelector {
-    label: String,
-    names: [Option<String>; 2],
+pub enum BusSelector {
+    Iface(String),
+    Channel(u32),
 }
 
 impl BusSelector {
-    /// True when a record on `channel` is selected.
-    pub fn matches(&self, channel: &str) -> bool {
-        self.names.iter().flatten().any(|n| n == channel)
+    /// True when a record on `channel` is selected. `named` is the interface name the log
+    /// records for an ASC channel, if any. `--iface canK` also selects ASC channel K+1 when
+    /// the log records no name; `--channel N` also selects candump interface `can<N-1>`.
+    pub fn matches(&self, channel: &str, named: Option<&str>) -> bool {
+        let numeric = !channel.is_empty() && channel.bytes().all(|c| c.is_ascii_digit());
+        match self {
+            BusSelector::Iface(name) => match named {
+                Some(n) => n == name,
+                None if numeric => {
+                    channel == name
+                        || name
+                            .strip_prefix("can")
+                            .and_then(|k| k.parse::<u32>().ok())
+                            .is_some_and(|k| channel.parse::<u32>().ok() == Some(k + 1))
+                }
+                None => channel == name,
+            },
+            BusSelector::Channel(n) => {
+                if numeric {
+                    channel.parse::<u32>().ok() == Some(*n)
+                } else {
+                    channel
+                        .strip_prefix("can")
+                        .and_then(|k| k.parse::<u32>().ok())
+                        == Some(n - 1)
+                        && channel[3..] == (n - 1).to_string()
+                }
+            }
+        }
+    }
+
+    fn label(&self) -> String {
+        match self {
+            BusSelector::Iface(n) => format!("interface {n}"),
+            BusSelector::Channel(n) => format!("channel {n}"),
+        }
     }
 }
 
@@ -194,6 +217,11 @@ impl Input {
         (self.reader.bytes_read(), self.reader.total_bytes())
     }
 
+    /// The interface name the log records for `channel` (see [`FrameReader::interface_name`]).
+    pub fn interface_name(&self, channel: &str) -> Option<Arc<str>> {
+        self.reader.interface_name(channel)
+    }
+
     /// The first malformed line, if any.
     pub fn first_error(&self) -> Option<&LineError> {
         self.first_error.as_ref()
@@ -225,7 +253,10 @@ impl Input {
                         self.seen.push(rec.channel.clone());
                     }
                     if let Some(sel) = &self.select
-                        && !sel.matches(&rec.channel)
+                        && !sel.matches(
+                            &rec.channel,
+                            self.reader.interface_name(&rec.channel).as_deref(),
+                        )
                     {
                         self.stats.other_bus += 1;
                         continue;
@@ -298,7 +329,7 @@ impl Input {
             return Err(Error::input(format!(
                 "{}: no frames on {} (the log has: {})",
                 self.name,
-                sel.label,
+                sel.label(),
                 names.join(", ")
             )));
         }
@@ -324,13 +355,17 @@ mod tests {
             ..InputArgs::default()
         };
         let s = a.selector().unwrap();
-        assert!(s.matches("can1") && s.matches("2") && !s.matches("1") && !s.matches("can2"));
+        assert!(s.matches("can1", None) && s.matches("2", None));
+        assert!(!s.matches("1", None) && !s.matches("can2", None));
+        // An ASC channel the log names: the name decides.
+        assert!(!s.matches("2", Some("vcan1")) && s.matches("3", Some("can1")));
         let a = InputArgs {
             channel: Some(1),
             ..InputArgs::default()
         };
         let s = a.selector().unwrap();
-        assert!(s.matches("1") && s.matches("can0") && !s.matches("can1"));
+        assert!(s.matches("1", None) && s.matches("can0", None) && s.matches("1", Some("x")));
+        assert!(!s.matches("can1", None) && !s.matches("can01", None) && !s.matches("2", None));
         assert!(InputArgs::default().selector().is_none());
     }
 }

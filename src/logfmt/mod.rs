@@ -5,6 +5,7 @@
 //! Commands that read logs use [`Input`] (with the clap flags [`InputArgs`]): it opens the file,
 //! selects one bus, skips and reports malformed lines, and returns [`ReadStats`].
 
+pub mod asc;
 pub mod candump;
 pub mod input;
 pub mod lines;
@@ -56,6 +57,11 @@ pub trait FrameReader: Iterator<Item = std::result::Result<Record, LineError>> {
     /// Lines skipped on purpose so far (comments, non-frame events); not errors.
     fn skipped_lines(&self) -> u64 {
         0
+    }
+    /// The interface name recorded for a channel, when the log names it (an ASC file written
+    /// by canekf from a candump log notes `// canekf channel 1 = vcan0`).
+    fn interface_name(&self, _channel: &str) -> Option<std::sync::Arc<str>> {
+        None
     }
 }
 
@@ -134,11 +140,7 @@ pub fn open_detect(path: &str, format: Option<Format>) -> Result<(Box<dyn FrameR
     };
     let reader: Box<dyn FrameReader> = match fmt {
         Format::Candump => Box::new(candump::Reader::new(src)),
-        Format::Asc => {
-            return Err(Error::input(format!(
-                "{path}: reading Vector ASC is not supported yet"
-            )));
-        }
+        Format::Asc => Box::new(asc::Reader::new(src)),
     };
     Ok((reader, fmt))
 }
@@ -156,9 +158,7 @@ pub fn create(path: &str, format: Option<Format>) -> Result<Box<dyn LogWriter>> 
     };
     match fmt {
         Format::Candump => Ok(Box::new(candump::Writer::create(path)?)),
-        Format::Asc => Err(Error::input(format!(
-            "{path}: writing Vector ASC is not supported yet"
-        ))),
+        Format::Asc => Ok(Box::new(asc::Writer::create(path)?)),
     }
 }
 

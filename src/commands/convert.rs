@@ -1,0 +1,95 @@
+//! `canekf convert IN OUT`: candump ⇄ Vector ASC, loss-free for ids, flags and data, timestamps
+//! exact to the microsecond.
+
+use crate::error::{Error, Result};
+use crate::logfmt::{self, Format, Input, InputArgs};
+use std::sync::Arc;
+
+const EXAMPLES: &str = "\
+Examples:
+  canekf convert run.log run.asc
+  canekf convert drive.asc drive.log --channel 1
+  candump -L can0 | canekf convert --from candump - out.asc";
+
+#[derive(clap::Args, Debug)]
+#[command(after_help = EXAMPLES)]
+pub struct Args {
+    /// Input log (`-` = standard input)
+    pub input: String,
+    /// Output log (`-` = standard output)
+    pub output: String,
+    /// Input format [default: from the suffix, else detected]
+    #[arg(long, value_enum)]
+    pub from: Option<Format>,
+    /// Output format [default: from the suffix; candump for `-`]
+    #[arg(long, value_enum)]
+    pub to: Option<Format>,
+    /// Convert only this interface (see `canekf info` for the names)
+    #[arg(long, value_name = "NAME", conflicts_with = "channel")]
+    pub iface: Option<String>,
+    /// Convert only this channel (ASC channel number, 1-based)
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    pub channel: Option<u32>,
+    /// Stop at the first malformed line (exit code 2)
+    #[arg(long)]
+    pub strict: bool,
+    /// Write the direction (` R`/` T`) on candump lines, like `candump -x`
+    #[arg(long)]
+    pub direction: bool,
+}
+
+pub fn run(a: &Args) -> Result<()> {
+    let in_args = InputArgs {
+        format: a.from,
+        iface: a.iface.clone(),
+        channel: a.channel,
+        strict: a.strict,
+    };
+    let to = match a.to.or_else(|| Format::from_path(&a.output)) {
+        Some(f) => f,
+        None if a.output == "-" => Format::Candump,
+        None => {
+            return Err(Error::input(format!(
+                "{}: unknown output suffix (use .log or .asc, or --to)",
+                a.output
+            )));
+        }
+    };
+    let mut input = Input::open(&a.input, &in_args)?.with_progress(a.output != "-");
+    let mut out: Box<dyn logfmt::LogWriter> = match to {
+        Format::Candump => {
+            Box::new(logfmt::candump::Writer::create(&a.output)?.with_direction(a.direction))
+        }
+        Format::Asc => logfmt::create(&a.output, Some(to))?,
+    };
+    let werr = |e: std::io::Error| Error::io(format!("writing {}", a.output), e);
+    // ASC channel numbers become candump interfaces: the name the file records, else the way
+    // asc2log names them (N → can{N-1}).
+    let mut renamed: Vec<(Arc<str>, Arc<str>)> = Vec::new();
+    let result = (|| -> Result<()> {
+        while let Some(mut rec) = input.next_record()? {
+            if to == Format::Candump && rec.channel.bytes().all(|c| c.is_ascii_digit()) {
+                let name = match renamed.iter().find(|(k, _)| *k == rec.channel) {
+                    Some((_, v)) => v.clone(),
+                    None => {
+                        let n: u64 = rec.channel.parse().unwrap_or(1);
+                        let v: Arc<str> = input
+                            .interface_name(&rec.channel)
+                            .unwrap_or_else(|| Arc::from(format!("can{}", n.saturating_sub(1))));
+                        renamed.push((rec.channel.clone(), v.clone()));
+                        v
+                    }
+                };
+                rec.channel = name;
+            }
+            out.write(&rec).map_err(werr)?;
+        }
+        Ok(())
+    })();
+    // Whatever happened, keep what was written.
+    let fin = out.finish().map_err(werr);
+    result?;
+    fin?;
+    input.finish()?;
+    Ok(())
+}

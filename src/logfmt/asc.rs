@@ -1,0 +1,1010 @@
+//! Vector ASC (CANoe/CANalyzer ASCII log).
+//!
+//! Reader: header lines are optional and may be partial (`date …`, `base hex|dec timestamps
+//! absolute|relative`, `[no] internal events logged`, `// …`, `Begin Triggerblock [date]`,
+//! `End TriggerBlock`). Classic lines `<t> <ch> <id>[x] Rx|Tx d|r <dlc> <bytes…> [tails]`, CAN FD
+//! channel lines `<t> CANFD <ch> Rx|Tx <id>[x] [name] <brs> <esi> <dlc> <len> <bytes…> <dur>
+//! <bits> <flags> …` (FD or classic decided by the flags field, 0x1000 = FDF), and `ErrorFrame`
+//! lines (classic and CANFD form) are frames; every other event line (statistics, status, LIN,
+//! J1939TP, `Start of measurement`, `TxRq`, …) is skipped and counted.
+//!
+//! Timestamps: `t_ns` = reference date (the `Begin Triggerblock` date, else the `date` line,
+//! else 0; read as UTC because ASC dates carry no zone) + the event time; `timestamps relative`
+//! files are accumulated. Channels are the ASC numbers as text (`"1"`); a
+//! `// canekf channel N = NAME` comment (written by our writer for interface names that are
+//! not `can<N-1>`) is reported through `FrameReader::interface_name`.
+//!
+//! Writer: `date`, `base hex  timestamps absolute`, `internal events logged`, a trigger block,
+//! classic and CANFD lines in the layout of CANoe / python-can's ASCWriter; times relative to
+//! the first frame (whose time, to the millisecond, is the header date), 6 decimals.
+
+use super::candump::{Channels, FD_LENGTHS, days_from_civil, nibble, seconds_to_ns};
+use super::lines::LineSource;
+use crate::error::{LineError, Result};
+use crate::frame::{Direction, Frame, FrameKind, MAX_DATA, Record};
+use std::collections::HashMap;
+use std::io::{BufWriter, Write};
+use std::sync::Arc;
+
+/// ASC CANFD `<Flags>` bits (can-utils asc2log.c).
+pub const ASC_F_RTR: u32 = 0x0000_0010;
+pub const ASC_F_FDF: u32 = 0x0000_1000;
+pub const ASC_F_BRS: u32 = 0x0000_2000;
+pub const ASC_F_ESI: u32 = 0x0000_4000;
+
+/// The CAN_ERR class an ASC `ErrorFrame` becomes (CAN_ERR_BUSERROR, as asc2log writes it).
+pub const ERR_BUSERROR: u32 = 0x80;
+
+const MONTHS_EN: [&str; 12] = [
+    "Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec",
+];
+const WEEKDAYS_EN: [&str; 7] = ["Sun", "Mon", "Tue", "Wed", "Thu", "Fri", "Sat"];
+
+/// Month number (1-12) of an English or German month abbreviation.
+fn month(tok: &[u8]) -> Option<u32> {
+    let t: Vec<u8> = tok.iter().map(|c| c.to_ascii_lowercase()).collect();
+    if t.len() < 3 {
+        return None;
+    }
+    let m = match &t[..3] {
+        b"jan" => 1,
+        b"feb" => 2,
+        b"mar" => 3,
+        b"apr" => 4,
+        b"may" | b"mai" => 5,
+        b"jun" => 6,
+        b"jul" => 7,
+        b"aug" => 8,
+        b"sep" => 9,
+        b"oct" | b"okt" => 10,
+        b"nov" => 11,
+        b"dec" | b"dez" => 12,
+        // "Mär" in UTF-8 or Latin-1, or "M.r" after a lossy conversion.
+        [b'm', _, ..] if t.last() == Some(&b'r') && t.len() <= 4 => 3,
+        _ => return None,
+    };
+    Some(m)
+}
+
+/// `<weekday> <month> <day> <HH:MM:SS[.frac]> [am|pm] <year>` to ns since the epoch (as UTC).
+pub fn parse_date(toks: &[&[u8]]) -> Option<u64> {
+    // The weekday is optional in practice; find the month.
+    let start = toks.iter().position(|t| month(t).is_some())?;
+    let t = &toks[start..];
+    let mo = month(t.first()?)?;
+    let day: u32 = std::str::from_utf8(t.get(1)?).ok()?.parse().ok()?;
+    let time = std::str::from_utf8(t.get(2)?).ok()?;
+    let mut rest = &t[3..];
+    let mut pm = None;
+    if let Some(ap) = rest.first() {
+        if ap.eq_ignore_ascii_case(b"am") {
+            pm = Some(false);
+            rest = &rest[1..];
+        } else if ap.eq_ignore_ascii_case(b"pm") {
+            pm = Some(true);
+            rest = &rest[1..];
+        }
+    }
+    let year: i64 = std::str::from_utf8(rest.first()?).ok()?.parse().ok()?;
+    let (hms, frac) = time.split_once('.').unwrap_or((time, ""));
+    let mut p = hms.split(':');
+    let mut h: u64 = p.next()?.parse().ok()?;
+    let mi: u64 = p.next()?.parse().ok()?;
+    let s: u64 = p.next()?.parse().ok()?;
+    if !frac.bytes().all(|c| c.is_ascii_digit()) {
+        return None;
+    }
+    match pm {
+        Some(true) if h < 12 => h += 12,
+        Some(false) if h == 12 => h = 0,
+        _ => {}
+    }
+    if !(1..=31).contains(&day) || h > 23 || mi > 59 || s > 60 {
+        return None;
+    }
+    let days = days_from_civil(year, mo, day);
+    if days < 0 {
+        return None;
+    }
+    let secs = days as u64 * 86_400 + h * 3600 + mi * 60 + s;
+    seconds_to_ns(secs.to_string().as_bytes(), frac.as_bytes())
+}
+
+/// Format ns since the epoch as an ASC date: `Sun Dec 13 23:08:44.123 2026` (UTC, 3-digit ms).
+pub fn format_date(t_ns: u64) -> String {
+    let secs = t_ns / 1_000_000_000;
+    let ms = (t_ns % 1_000_000_000) / 1_000_000;
+    let days = (secs / 86_400) as i64;
+    let sod = secs % 86_400;
+    let (y, m, d) = civil_from_days(days);
+    let wd = WEEKDAYS_EN[((days + 4).rem_euclid(7)) as usize];
+    format!(
+        "{wd} {} {d:02} {:02}:{:02}:{:02}.{ms:03} {y}",
+        MONTHS_EN[(m - 1) as usize],
+        sod / 3600,
+        (sod / 60) % 60,
+        sod % 60
+    )
+}
+
+/// Inverse of `days_from_civil` (Howard Hinnant's algorithm).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let y = yoe + era * 400;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (if m <= 2 { y + 1 } else { y }, m, d)
+}
+
+/// Event time `[-]SECONDS.FRACTION` to signed ns.
+fn event_time(tok: &[u8]) -> Option<i64> {
+    let (neg, t) = match tok.strip_prefix(b"-") {
+        Some(t) => (true, t),
+        None => (false, tok),
+    };
+    let dot = t.iter().position(|&c| c == b'.')?;
+    let (a, b) = (&t[..dot], &t[dot + 1..]);
+    if a.is_empty()
+        || b.is_empty()
+        || !a.iter().all(u8::is_ascii_digit)
+        || !b.iter().all(u8::is_ascii_digit)
+    {
+        return None;
+    }
+    let ns = i64::try_from(seconds_to_ns(a, b)?).ok()?;
+    Some(if neg { -ns } else { ns })
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+/// Number base of ids and data bytes (`base hex|dec`).
+pub enum Base {
+    Hex,
+    Dec,
+}
+
+fn num(tok: &[u8], base: Base, max: u32) -> Option<u32> {
+    if tok.is_empty() || tok.len() > 10 {
+        return None;
+    }
+    let mut v: u64 = 0;
+    for &c in tok {
+        let d = match base {
+            Base::Hex => nibble(c)? as u64,
+            Base::Dec if c.is_ascii_digit() => (c - b'0') as u64,
+            Base::Dec => return None,
+        };
+        v = v * if base == Base::Hex { 16 } else { 10 } + d;
+    }
+    (v <= max as u64).then_some(v as u32)
+}
+
+fn hex_u32(tok: &[u8]) -> Option<u32> {
+    num(tok, Base::Hex, u32::MAX)
+}
+
+fn dir_of(tok: &[u8]) -> Option<Option<Direction>> {
+    match tok {
+        b"Rx" | b"rx" | b"RX" => Some(Some(Direction::Rx)),
+        b"Tx" | b"tx" | b"TX" => Some(Some(Direction::Tx)),
+        b"TxRq" | b"txrq" | b"TXRQ" => Some(None),
+        _ => None,
+    }
+}
+
+fn s(tok: &[u8]) -> String {
+    super::lines::excerpt(tok)
+}
+
+/// What one event line is.
+#[derive(Debug, PartialEq)]
+pub enum Event {
+    /// A frame on channel `ch`.
+    Frame {
+        ch: u32,
+        frame: Frame,
+        dir: Option<Direction>,
+    },
+    /// A timestamped event that is not a frame (skipped, but counts for relative time).
+    Other,
+}
+
+fn error_frame() -> Frame {
+    Frame {
+        kind: FrameKind::Error,
+        ..Frame::classic(ERR_BUSERROR, true, &[0; 8])
+    }
+}
+
+/// The id token `<hex>[x]`; returns (id, extended).
+fn parse_id(tok: &[u8], base: Base) -> std::result::Result<(u32, bool), String> {
+    let (t, ext) = match tok.strip_suffix(b"x").or_else(|| tok.strip_suffix(b"X")) {
+        Some(t) => (t, true),
+        None => (tok, false),
+    };
+    let max = if ext { 0x1FFF_FFFF } else { 0x7FF };
+    let id =
+        num(t, base, u32::MAX).ok_or_else(|| format!("expected a CAN id, found `{}`", s(tok)))?;
+    if id > max {
+        return Err(if ext {
+            format!("extended id 0x{id:X} exceeds 29 bits")
+        } else {
+            format!("standard id 0x{id:X} exceeds 11 bits (extended ids end in `x`)")
+        });
+    }
+    Ok((id, ext))
+}
+
+/// Parse the tokens of one event line (the first token is the time, already checked).
+pub fn parse_event(tok: &[&[u8]], base: Base) -> std::result::Result<Event, String> {
+    let second = tok.get(1).copied().unwrap_or(b"");
+    if second == b"CANFD" {
+        return parse_canfd(tok, base);
+    }
+    if second.is_empty() || !second.iter().all(u8::is_ascii_digit) {
+        return Ok(Event::Other);
+    }
+    let ch: u32 = std::str::from_utf8(second)
+        .ok()
+        .and_then(|c| c.parse().ok())
+        .ok_or("channel number out of range")?;
+    let third = tok.get(2).copied().unwrap_or(b"");
+    if third == b"ErrorFrame" {
+        return Ok(Event::Frame {
+            ch,
+            frame: error_frame(),
+            dir: None,
+        });
+    }
+    // A classic frame: `<id>[x] <dir> d|r …`; anything else is another event.
+    let (Some(dtok), Some(kind)) = (tok.get(3), tok.get(4)) else {
+        return Ok(Event::Other);
+    };
+    let Some(dir) = dir_of(dtok) else {
+        return Ok(Event::Other);
+    };
+    if !matches!(*kind, b"d" | b"r" | b"D" | b"R") {
+        return Ok(Event::Other);
+    }
+    let (id, ext) = parse_id(third, base)?;
+    if dir.is_none() {
+        // TxRq: a transmit request, not a frame on the bus (skipped like asc2log does).
+        return Ok(Event::Other);
+    }
+    let mut f = Frame {
+        id,
+        extended: ext,
+        ..Frame::default()
+    };
+    let dlc_tok = tok.get(5).copied();
+    if kind.eq_ignore_ascii_case(b"r") {
+        f.kind = FrameKind::Remote;
+        if let Some(d) = dlc_tok.filter(|t| num(t, base, 15).is_some()) {
+            let dlc = num(d, base, 15).unwrap_or(0) as u8;
+            f.len = dlc.min(8);
+            f.raw_dlc = (dlc > 8).then_some(dlc);
+        }
+        return Ok(Event::Frame { ch, frame: f, dir });
+    }
+    let d = dlc_tok.ok_or("missing DLC after `d`")?;
+    let dlc = num(d, base, 15).ok_or_else(|| format!("DLC must be 0-F, found `{}`", s(d)))? as u8;
+    f.len = dlc.min(8);
+    f.raw_dlc = (dlc > 8).then_some(dlc);
+    for i in 0..f.len as usize {
+        let b = tok
+            .get(6 + i)
+            .ok_or_else(|| format!("DLC {dlc:X} needs {} data bytes, found {i}", f.len))?;
+        f.payload[i] = num(b, base, 255).ok_or_else(|| {
+            format!(
+                "expected data byte {} of {}, found `{}`",
+                i + 1,
+                f.len,
+                s(b)
+            )
+        })? as u8;
+    }
+    if let Some(extra) = tok.get(6 + f.len as usize)
+        && extra.len() <= 3
+        && num(extra, base, 255).is_some()
+    {
+        return Err(format!("more data bytes than DLC {dlc:X} says"));
+    }
+    Ok(Event::Frame { ch, frame: f, dir })
+}
+
+fn parse_canfd(tok: &[&[u8]], base: Base) -> std::result::Result<Event, String> {
+    // <t> CANFD <ch> <dir> <id>[x] [name] <brs> <esi> <dlc> <len> <data…> <dur> <bits> <flags> …
+    let Some(ch) = tok
+        .get(2)
+        .filter(|t| !t.is_empty() && t.iter().all(u8::is_ascii_digit))
+    else {
+        return Ok(Event::Other);
+    };
+    let ch: u32 = std::str::from_utf8(ch)
+        .ok()
+        .and_then(|c| c.parse().ok())
+        .ok_or("channel number out of range")?;
+    let Some(dir) = tok.get(3).and_then(|t| dir_of(t)) else {
+        return Ok(Event::Other);
+    };
+    let idt = tok.get(4).copied().ok_or("missing id")?;
+    if idt == b"ErrorFrame" {
+        return Ok(Event::Frame {
+            ch,
+            frame: error_frame(),
+            dir,
+        });
+    }
+    let (id, ext) = parse_id(idt, base)?;
+    if dir.is_none() {
+        return Ok(Event::Other);
+    }
+    let bit = |t: Option<&&[u8]>| matches!(t.copied(), Some(b"0") | Some(b"1"));
+    let mut i = 5;
+    if !(bit(tok.get(5)) && bit(tok.get(6))) {
+        i = 6; // a symbolic name
+    }
+    let brs_t = tok.get(i).copied().ok_or("missing BRS field")?;
+    let esi_t = tok.get(i + 1).copied().ok_or("missing ESI field")?;
+    if !bit(Some(&brs_t)) || !bit(Some(&esi_t)) {
+        return Err(format!(
+            "expected BRS and ESI (0 or 1), found `{}` `{}`",
+            s(brs_t),
+            s(esi_t)
+        ));
+    }
+    let dlc_t = tok.get(i + 2).copied().ok_or("missing DLC field")?;
+    let dlc = num(dlc_t, Base::Hex, 15)
+        .ok_or_else(|| format!("DLC must be 0-f, found `{}`", s(dlc_t)))? as u8;
+    let len_t = tok.get(i + 3).copied().ok_or("missing DataLength field")?;
+    let len = num(len_t, Base::Dec, 64)
+        .ok_or_else(|| format!("DataLength must be 0-64 (decimal), found `{}`", s(len_t)))?
+        as usize;
+    let data_at = i + 4;
+    let mut payload = [0u8; MAX_DATA];
+    for (k, p) in payload.iter_mut().enumerate().take(len) {
+        let b = tok
+            .get(data_at + k)
+            .ok_or_else(|| format!("DataLength {len} needs {len} data bytes, found {k}"))?;
+        *p = num(b, base, 255)
+            .ok_or_else(|| format!("expected data byte {} of {len}, found `{}`", k + 1, s(b)))?
+            as u8;
+    }
+    let flags_t = tok
+        .get(data_at + len + 2)
+        .copied()
+        .ok_or("missing Flags field after the data (MessageDuration MessageLength Flags …)")?;
+    let flags =
+        hex_u32(flags_t).ok_or_else(|| format!("Flags must be hex, found `{}`", s(flags_t)))?;
+    let mut f = Frame {
+        id,
+        extended: ext,
+        payload,
+        ..Frame::default()
+    };
+    if flags & ASC_F_FDF != 0 {
+        if !FD_LENGTHS.contains(&(len as u8)) {
+            return Err(format!("DataLength {len} is not a valid CAN FD length"));
+        }
+        f.fd = true;
+        f.brs = brs_t == b"1" || flags & ASC_F_BRS != 0;
+        f.esi = esi_t == b"1" || flags & ASC_F_ESI != 0;
+        f.len = len as u8;
+    } else if flags & ASC_F_RTR != 0 {
+        f.kind = FrameKind::Remote;
+        f.len = dlc.min(8);
+        f.raw_dlc = (dlc > 8).then_some(dlc);
+        f.payload = [0; MAX_DATA];
+    } else {
+        if len > 8 {
+            return Err(format!(
+                "classic frame (Flags {flags:x} without FDF 1000) with DataLength {len}"
+            ));
+        }
+        f.len = len as u8;
+        f.raw_dlc = (dlc > 8 && len == 8).then_some(dlc);
+    }
+    Ok(Event::Frame { ch, frame: f, dir })
+}
+
+/// Streaming ASC reader.
+pub struct Reader {
+    src: LineSource,
+    st: State,
+}
+
+/// What the header and earlier lines have set.
+struct State {
+    base: Base,
+    relative: bool,
+    header_date: Option<u64>,
+    block_date: Option<u64>,
+    last_event: i64,
+    names: HashMap<u32, Arc<str>>,
+    chans: Channels,
+    skipped: u64,
+}
+
+impl Reader {
+    /// Open a file (`-` = standard input).
+    pub fn open(path: &str) -> Result<Reader> {
+        Ok(Reader::new(LineSource::open(path)?))
+    }
+
+    /// Read from an opened line source.
+    pub fn new(src: LineSource) -> Reader {
+        Reader {
+            src,
+            st: State {
+                base: Base::Hex,
+                relative: false,
+                header_date: None,
+                block_date: None,
+                last_event: 0,
+                names: HashMap::new(),
+                chans: Channels::default(),
+                skipped: 0,
+            },
+        }
+    }
+
+    fn line_error(&self, number: u64, complete: bool, msg: String) -> LineError {
+        let msg = if complete {
+            msg
+        } else {
+            format!("{msg} (truncated last line: the file ends without a newline)")
+        };
+        LineError {
+            file: self.src.name().to_string(),
+            line: number,
+            msg,
+        }
+    }
+}
+
+impl State {
+    fn reference(&self) -> u64 {
+        self.block_date.or(self.header_date).unwrap_or(0)
+    }
+
+    /// Handle a line that does not start with a time. Returns an error message for a header
+    /// line that is present but unreadable.
+    fn header(&mut self, toks: &[&[u8]]) -> std::result::Result<(), String> {
+        let first = toks[0];
+        if first.starts_with(b"//") {
+            // `// canekf channel N = NAME`
+            if toks.len() == 6
+                && toks[1] == b"canekf"
+                && toks[2] == b"channel"
+                && toks[4] == b"="
+                && let (Some(n), Ok(name)) = (
+                    std::str::from_utf8(toks[3])
+                        .ok()
+                        .and_then(|n| n.parse().ok()),
+                    std::str::from_utf8(toks[5]),
+                )
+            {
+                self.names.insert(n, Arc::from(name));
+            }
+            self.skipped += 1;
+            return Ok(());
+        }
+        if first.eq_ignore_ascii_case(b"date") {
+            self.skipped += 1;
+            self.header_date = parse_date(&toks[1..]);
+            return match self.header_date {
+                Some(_) => Ok(()),
+                None => Err("unreadable `date` line (expected e.g. `date Mon Jan 01 12:00:00.000 2024`); times are read as relative".into()),
+            };
+        }
+        if first.eq_ignore_ascii_case(b"base") {
+            self.skipped += 1;
+            match toks.get(1).map(|t| t.to_ascii_lowercase()) {
+                Some(b) if b == b"hex" => self.base = Base::Hex,
+                Some(b) if b == b"dec" => self.base = Base::Dec,
+                _ => return Err("`base` must be followed by `hex` or `dec`".into()),
+            }
+            if let Some(k) = toks
+                .iter()
+                .position(|t| t.eq_ignore_ascii_case(b"timestamps"))
+            {
+                match toks.get(k + 1).map(|t| t.to_ascii_lowercase()) {
+                    Some(t) if t == b"absolute" => self.relative = false,
+                    Some(t) if t == b"relative" => self.relative = true,
+                    _ => {
+                        return Err(
+                            "`timestamps` must be followed by `absolute` or `relative`".into()
+                        );
+                    }
+                }
+            }
+            return Ok(());
+        }
+        if first.eq_ignore_ascii_case(b"begin")
+            && toks
+                .get(1)
+                .is_some_and(|t| t.eq_ignore_ascii_case(b"triggerblock"))
+        {
+            self.skipped += 1;
+            if toks.len() > 2 {
+                self.block_date = parse_date(&toks[2..]).or(self.block_date);
+            }
+            self.last_event = 0;
+            return Ok(());
+        }
+        // `End TriggerBlock`, `[no] internal events logged`, anything else.
+        self.skipped += 1;
+        Ok(())
+    }
+}
+
+impl Iterator for Reader {
+    type Item = std::result::Result<Record, LineError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            let line = match self.src.next_line()? {
+                Ok(l) => l,
+                Err(e) => {
+                    let n = self.src.line_number() + 1;
+                    return Some(Err(LineError {
+                        file: self.src.name().to_string(),
+                        line: n,
+                        msg: format!("read error: {e}"),
+                    }));
+                }
+            };
+            let (number, complete) = (line.number, line.complete);
+            if line.overlong {
+                let msg = format!("line longer than {} bytes", super::lines::MAX_LINE);
+                return Some(Err(self.line_error(number, true, msg)));
+            }
+            let mut toks: [&[u8]; 100] = [b""; 100];
+            let mut n = 0;
+            for t in line
+                .text
+                .split(|c| c.is_ascii_whitespace())
+                .filter(|t| !t.is_empty())
+            {
+                if n == toks.len() {
+                    break;
+                }
+                toks[n] = t;
+                n += 1;
+            }
+            if n == 0 {
+                continue;
+            }
+            let toks = &toks[..n];
+            let Some(t) = event_time(toks[0]) else {
+                let r = self.st.header(toks);
+                if let Err(msg) = r {
+                    let e = self.line_error(number, complete, msg);
+                    return Some(Err(e));
+                }
+                continue;
+            };
+            let st = &mut self.st;
+            let t = if st.relative {
+                st.last_event += t;
+                st.last_event
+            } else {
+                t
+            };
+            match parse_event(toks, st.base) {
+                Ok(Event::Other) => {
+                    st.skipped += 1;
+                    continue;
+                }
+                Ok(Event::Frame { ch, frame, dir }) => {
+                    let mut buf = itoa(ch);
+                    let channel = st.chans.get(buf.as_str_mut());
+                    let t_ns = (st.reference() as i128 + t as i128).max(0) as u64;
+                    return Some(Ok(Record {
+                        t_ns,
+                        channel,
+                        frame,
+                        dir,
+                    }));
+                }
+                Err(msg) => return Some(Err(self.line_error(number, complete, msg))),
+            }
+        }
+    }
+}
+
+/// A tiny stack-formatted decimal (channel numbers) to avoid an allocation per line.
+struct Itoa {
+    buf: [u8; 10],
+    start: usize,
+}
+
+impl Itoa {
+    fn as_str_mut(&mut self) -> &str {
+        std::str::from_utf8(&self.buf[self.start..]).unwrap_or("0")
+    }
+}
+
+fn itoa(mut v: u32) -> Itoa {
+    let mut buf = [0u8; 10];
+    let mut i = buf.len();
+    loop {
+        i -= 1;
+        buf[i] = b'0' + (v % 10) as u8;
+        v /= 10;
+        if v == 0 {
+            break;
+        }
+    }
+    Itoa { buf, start: i }
+}
+
+impl super::FrameReader for Reader {
+    fn bytes_read(&self) -> u64 {
+        self.src.bytes_read()
+    }
+    fn total_bytes(&self) -> Option<u64> {
+        self.src.total_bytes()
+    }
+    fn skipped_lines(&self) -> u64 {
+        self.st.skipped
+    }
+    fn interface_name(&self, channel: &str) -> Option<Arc<str>> {
+        self.st.names.get(&channel.parse().ok()?).cloned()
+    }
+}
+
+// ------------------------------------------------------------------------------------------
+// Writer.
+
+/// ASC writer (`-` = standard output).
+pub struct Writer {
+    out: BufWriter<Box<dyn Write>>,
+    line: String,
+    start: Option<u64>,
+    channels: Vec<(Arc<str>, u32)>,
+    finished: bool,
+}
+
+/// The DLC of a CAN FD payload length.
+pub fn fd_dlc(len: u8) -> u8 {
+    match len {
+        0..=8 => len,
+        9..=12 => 9,
+        13..=16 => 10,
+        17..=20 => 11,
+        21..=24 => 12,
+        25..=32 => 13,
+        33..=48 => 14,
+        _ => 15,
+    }
+}
+
+impl Writer {
+    /// Create (truncate) a file, or standard output for `-`.
+    pub fn create(path: &str) -> Result<Writer> {
+        Ok(Writer::new(super::create_output(path)?))
+    }
+
+    /// Write to any sink.
+    pub fn new(out: Box<dyn Write>) -> Writer {
+        Writer {
+            out: BufWriter::with_capacity(64 * 1024, out),
+            line: String::with_capacity(256),
+            start: None,
+            channels: Vec::new(),
+            finished: false,
+        }
+    }
+
+    fn header(&mut self, start: u64) -> std::io::Result<()> {
+        let date = format_date(start);
+        write!(
+            self.out,
+            "date {date}\nbase hex  timestamps absolute\ninternal events logged\n// version 9.0.0\nBegin Triggerblock {date}\n   0.000000 Start of measurement\n"
+        )
+    }
+
+    /// ASC channel number for a record's channel: a number stays; `can<K>` is K+1; other
+    /// names get the lowest free number (announced in a `// canekf channel N = NAME` comment).
+    fn channel(&mut self, name: &Arc<str>) -> std::io::Result<u32> {
+        if let Some((_, n)) = self
+            .channels
+            .iter()
+            .find(|(c, _)| Arc::ptr_eq(c, name) || c == name)
+        {
+            return Ok(*n);
+        }
+        let taken = |n: u32, ch: &[(Arc<str>, u32)]| ch.iter().any(|(_, m)| *m == n);
+        let wanted = name
+            .parse::<u32>()
+            .ok()
+            .filter(|&n| n >= 1)
+            .or_else(|| {
+                name.strip_prefix("can")
+                    .and_then(|k| k.parse::<u32>().ok())
+                    .filter(|k| k.to_string() == name[3..])
+                    .map(|k| k + 1)
+            })
+            .filter(|&n| !taken(n, &self.channels));
+        let n = match wanted {
+            Some(n) => n,
+            None => (1..).find(|&n| !taken(n, &self.channels)).unwrap_or(1),
+        };
+        let canonical = name.parse::<u32>().ok() == Some(n) || **name == *format!("can{}", n - 1);
+        if !canonical && !name.chars().any(char::is_whitespace) {
+            writeln!(self.out, "// canekf channel {n} = {name}")?;
+        }
+        self.channels.push((name.clone(), n));
+        Ok(n)
+    }
+}
+
+impl super::LogWriter for Writer {
+    fn write(&mut self, rec: &Record) -> std::io::Result<()> {
+        use std::fmt::Write as _;
+        let start = match self.start {
+            Some(s) => s,
+            None => {
+                let s = rec.t_ns - rec.t_ns % 1_000_000;
+                self.header(s)?;
+                self.start = Some(s);
+                s
+            }
+        };
+        let ch = self.channel(&rec.channel)?;
+        let l = &mut self.line;
+        l.clear();
+        let (neg, d) = if rec.t_ns >= start {
+            (false, rec.t_ns - start)
+        } else {
+            (true, start - rec.t_ns)
+        };
+        let secs = d / 1_000_000_000;
+        let us = (d % 1_000_000_000) / 1000;
+        let ts = format!("{}{secs}.{us:06}", if neg { "-" } else { "" });
+        let f = &rec.frame;
+        let dir = if rec.dir == Some(Direction::Tx) {
+            "Tx"
+        } else {
+            "Rx"
+        };
+        let id = if f.extended {
+            format!("{:X}x", f.id)
+        } else {
+            format!("{:X}", f.id)
+        };
+        let _ = write!(l, "{ts:>11} ");
+        match f.kind {
+            FrameKind::Error => {
+                let _ = write!(l, "{ch} ErrorFrame");
+            }
+            FrameKind::Remote => {
+                let dlc = f.raw_dlc.filter(|_| f.len == 8).unwrap_or(f.len.min(8));
+                let _ = write!(l, "{ch}  {id:<15} {dir:<4} r {dlc:X}");
+            }
+            FrameKind::Data if f.fd => {
+                let mut flags = ASC_F_FDF;
+                if f.brs {
+                    flags |= ASC_F_BRS;
+                }
+                if f.esi {
+                    flags |= ASC_F_ESI;
+                }
+                let _ = write!(
+                    l,
+                    "CANFD {ch:>3} {dir:<4} {id:>8}  {:>32} {} {} {:x} {:>2}",
+                    "",
+                    u8::from(f.brs),
+                    u8::from(f.esi),
+                    fd_dlc(f.len),
+                    f.len
+                );
+                for b in f.data() {
+                    let _ = write!(l, " {b:02X}");
+                }
+                let _ = write!(
+                    l,
+                    " {:>8} {:>4} {flags:>8X} {:>8} {:>8} {:>8} {:>8} {:>8}",
+                    0, 0, 0, 0, 0, 0, 0
+                );
+            }
+            FrameKind::Data => {
+                let dlc = f.raw_dlc.filter(|_| f.len == 8).unwrap_or(f.len);
+                let _ = write!(l, "{ch}  {id:<15} {dir:<4} d {dlc:X}");
+                for b in f.data() {
+                    let _ = write!(l, " {b:02X}");
+                }
+            }
+        }
+        l.push('\n');
+        self.out.write_all(l.as_bytes())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
+
+    fn finish(&mut self) -> std::io::Result<()> {
+        if self.finished {
+            return self.out.flush();
+        }
+        self.finished = true;
+        if self.start.is_none() {
+            let now = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_millis() as u64 * 1_000_000);
+            self.header(now)?;
+            self.start = Some(now);
+        }
+        self.out.write_all(b"End TriggerBlock\n")?;
+        self.out.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ev(line: &str, base: Base) -> std::result::Result<Event, String> {
+        let toks: Vec<&[u8]> = line.split_ascii_whitespace().map(str::as_bytes).collect();
+        parse_event(&toks, base)
+    }
+
+    fn frame(line: &str) -> (u32, Frame, Option<Direction>) {
+        match ev(line, Base::Hex) {
+            Ok(Event::Frame { ch, frame, dir }) => (ch, frame, dir),
+            other => panic!("{line}: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn classic_lines() {
+        let (ch, f, d) = frame(
+            "   3.098426 1  18EBFF00x       Rx d 8 01 A0 0F A6 60 3B D1 40    Length = 273910 BitCount = 141 ID = 418119424x",
+        );
+        assert_eq!((ch, d), (1, Some(Direction::Rx)));
+        assert_eq!(
+            f,
+            Frame::classic(
+                0x18EBFF00,
+                true,
+                &[1, 0xA0, 0x0F, 0xA6, 0x60, 0x3B, 0xD1, 0x40]
+            )
+        );
+        let (_, f, _) =
+            frame("   2.584921 4 300 Tx r 8 Length = 1704000 BitCount = 145 ID = 88888888x");
+        assert_eq!(
+            (f.kind, f.len, f.id, f.extended),
+            (FrameKind::Remote, 8, 0x300, false)
+        );
+        let (_, f, _) = frame(
+            "  13.258671 1  3FF             Tx   d D 55 AA 01 02 03 04 05 06  Length = 232016 BitCount = 119 ID = 1023",
+        );
+        assert_eq!((f.len, f.raw_dlc), (8, Some(13)));
+        // In base hex `255` is no byte; in base dec it is (asc2log turns this into 123#0102FF).
+        assert_eq!(
+            ev("1.0 1 291 Rx d 3 1 2 255", Base::Hex).unwrap_err(),
+            "expected data byte 3 of 3, found `255`"
+        );
+        match ev("1.0 1 291 Rx d 3 1 2 255", Base::Dec) {
+            Ok(Event::Frame { frame, .. }) => {
+                assert_eq!((frame.id, frame.data()), (291, &[1, 2, 255][..]))
+            }
+            e => panic!("{e:?}"),
+        }
+        assert_eq!(
+            ev("2.501000 1 ErrorFrame", Base::Hex).unwrap(),
+            Event::Frame {
+                ch: 1,
+                frame: error_frame(),
+                dir: None
+            }
+        );
+        assert_eq!(
+            ev(
+                "1.015991 1  Statistic: D 0 R 0 XD 0 XR 0 E 0 O 0 B 0.00%",
+                Base::Hex
+            )
+            .unwrap(),
+            Event::Other
+        );
+        assert_eq!(
+            ev("0.015991 CAN 1 Status:chip status error passive", Base::Hex).unwrap(),
+            Event::Other
+        );
+        assert_eq!(
+            ev("0.000000 Start of measurement", Base::Hex).unwrap(),
+            Event::Other
+        );
+        assert_eq!(
+            ev("1.0 1 123 TxRq d 1 00", Base::Hex).unwrap(),
+            Event::Other
+        );
+    }
+
+    #[test]
+    fn canfd_lines() {
+        let (ch, f, _) = frame(
+            "  30.005071 CANFD   2 Rx        300  Generic_Name_12                  1 0 8  8 01 02 03 04 05 06 07 08   102203  133   303000 e0006659 46500250 4b140250 20011736 2001040d",
+        );
+        assert_eq!(ch, 2);
+        assert!(f.fd && f.brs && !f.esi);
+        assert_eq!(f.data(), &[1, 2, 3, 4, 5, 6, 7, 8][..]);
+        let (_, f, _) = frame(
+            "  30.300981 CANFD   3 Tx     50005x                                0 0 5 0 140000 73 200050 7a60 46500250 460a0250 20011736 20010205",
+        );
+        assert_eq!(
+            (f.kind, f.len, f.id, f.extended, f.fd),
+            (FrameKind::Remote, 5, 0x50005, true, false)
+        );
+        let (_, f, _) = frame(
+            "   0.001132 CANFD   1 Rx        14e  A0058_Unknown                    0 0 8  8 00 00 00 00 00 00 00 00   242136  125   200000      dbc 46500250 460a0250 20011736 20010205",
+        );
+        assert!(!f.fd && f.len == 8 && f.id == 0x14E);
+        let (_, f, _) = frame(
+            "  21.671796 CANFD   1 Tx         11  msgCanFdFr1                      1 0 a 16 00 00 00 00 00 00 00 00 00 00 00 00 00 00 59 c0 100000  214   223040 80000000 46500250 460a0250 20011736 20010205",
+        );
+        assert!(f.fd && f.brs && f.len == 16 && f.payload[14] == 0x59);
+        let (_, f, _) = frame(
+            "   0.030000 CANFD   1 Rx          123                                   1 0 3  3 11 22 33   130000  130     3000 0 0 0 0 0",
+        );
+        assert!(f.fd && f.brs && f.data() == [0x11, 0x22, 0x33]);
+        assert!(matches!(
+            ev(
+                "30.8 CANFD   5 Tx ErrorFrame Not Acknowledge error",
+                Base::Hex
+            ),
+            Ok(Event::Frame { .. })
+        ));
+        assert_eq!(
+            ev("0.0 CANFD Start of measurement", Base::Hex).unwrap(),
+            Event::Other
+        );
+    }
+
+    #[test]
+    fn malformed_lines() {
+        assert_eq!(
+            ev("1.0 1 123 Rx d 4 01 02", Base::Hex).unwrap_err(),
+            "DLC 4 needs 4 data bytes, found 2"
+        );
+        assert_eq!(
+            ev("1.0 1 123 Rx d 2 01 02 03", Base::Hex).unwrap_err(),
+            "more data bytes than DLC 2 says"
+        );
+        assert_eq!(
+            ev("1.0 1 923 Rx d 0", Base::Hex).unwrap_err(),
+            "standard id 0x923 exceeds 11 bits (extended ids end in `x`)"
+        );
+        assert_eq!(
+            ev("1.0 1 123 Rx d 1 0G", Base::Hex).unwrap_err(),
+            "expected data byte 1 of 1, found `0G`"
+        );
+        assert_eq!(
+            ev("1.0 CANFD 1 Rx 123 1 0 9 12 00", Base::Hex).unwrap_err(),
+            "DataLength 12 needs 12 data bytes, found 1"
+        );
+    }
+
+    #[test]
+    fn dates() {
+        let t =
+            parse_date(&["Sam", "Sep", "30", "15:06:13.191", "2017"].map(str::as_bytes)).unwrap();
+        assert_eq!(t, 1_506_783_973_191_000_000);
+        let t =
+            parse_date(&["Tue", "Nov", "14", "10:13:20", "pm", "2023"].map(str::as_bytes)).unwrap();
+        assert_eq!(t, 1_700_000_000_000_000_000);
+        assert_eq!(
+            format_date(1_700_000_000_123_000_000),
+            "Tue Nov 14 22:13:20.123 2023"
+        );
+        assert_eq!(format_date(0), "Thu Jan 01 00:00:00.000 1970");
+        let t = parse_date(&["Mi", "Mär", "06", "08:00:00", "2024"].map(str::as_bytes)).unwrap();
+        assert_eq!(format_date(t), "Wed Mar 06 08:00:00.000 2024");
+    }
+}
