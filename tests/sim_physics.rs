@@ -302,7 +302,13 @@ fn check_slip_hold(cfg: &SimConfig, rel_band: f64) -> (f64, f64) {
     let mean = tail.iter().sum::<f64>() / tail.len() as f64;
     let sd = (tail.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / tail.len() as f64).sqrt();
     assert!(sd < 0.01 * target, "{}: slip sd {sd}", cfg.surface);
-    (max_dev, sd)
+    // Settling time: from brake onset to the last sample outside the band.
+    let last_out = truth
+        .iter()
+        .filter(|r| r.t >= cfg.brake_onset_s && (r.slip - target).abs() > rel_band * target)
+        .map(|r| r.t)
+        .fold(cfg.brake_onset_s, f64::max);
+    (max_dev, last_out - cfg.brake_onset_s)
 }
 
 #[test]
@@ -312,9 +318,9 @@ fn pid_holds_slip_on_every_surface() {
             sensors: wheel_only(100.0),
             ..SimConfig::for_surface(surface)
         };
-        let (dev, sd) = check_slip_hold(&cfg, 0.10);
+        let (dev, settle) = check_slip_hold(&cfg, 0.10);
         println!(
-            "{surface}: λ* {}: max |λ − λ*| after 0.3 s {dev:.4}, tail sd {sd:.2e}",
+            "{surface}: λ* {}: within ±10% after {settle:.3} s; max |λ − λ*| after 0.3 s {dev:.4}",
             cfg.target_slip
         );
     }
@@ -564,4 +570,78 @@ fn default_scenario_is_the_documented_one() {
         let t = sim::default_target_slip(surface);
         assert!(t < surface.burckhardt().peak_slip(), "{surface}");
     }
+}
+
+#[test]
+fn runs_to_standstill_without_nan_in_both_modes() {
+    // v_stop = 0: the slip floor v_ε keeps λ finite and the step is cut to ≤ 1/a, so the run
+    // reaches standstill with finite, non-negative states.
+    for brake in [BrakeMode::Pid, BrakeMode::Ramp] {
+        let cfg = SimConfig {
+            brake,
+            v_stop: 0.0,
+            duration_s: 4.0,
+            sensors: noise_free(100.0),
+            ..SimConfig::default()
+        };
+        let (samples, truth, summary) = simulate(&cfg);
+        assert_eq!(summary.stop, StopReason::Duration);
+        for row in &truth {
+            assert!(row.v.is_finite() && row.v >= 0.0, "{brake:?} {row:?}");
+            assert!(
+                row.omega.is_finite() && row.omega >= 0.0,
+                "{brake:?} {row:?}"
+            );
+            assert!(row.slip.is_finite() && (-1.0..=1.0).contains(&row.slip));
+        }
+        assert!(
+            samples
+                .iter()
+                .all(|s| s.values.iter().all(|x| x.is_finite()))
+        );
+        println!(
+            "{brake:?}: v_end {:.3e}, steps {}, locked {:.2} s",
+            summary.end.v, summary.steps, summary.locked_s
+        );
+        assert!(summary.end.v < 0.05, "{brake:?}: v_end {}", summary.end.v);
+    }
+}
+
+/// Forward Euler at 1 ms (the paper's Section 3.2 scheme) on the free-rolling wheel mode:
+/// stable only while Δt < 2/a, a = r² m g μ'(0)/(J v), i.e. above v* = r² m g μ'(0) Δt/(2J)
+/// ≈ 4.66 m/s; RK4 at the simulator's 0.1 ms stays stable.
+#[test]
+fn forward_euler_at_1_ms_is_unstable_at_low_speed_rk4_is_not() {
+    let cfg = SimConfig::default();
+    let p = cfg.plant(&Vehicle::default());
+    let c = p.curve;
+    let a_v = p.r * p.r * p.m * G * (c.c1 * c.c2 - c.c3) / p.j; // a·v
+    let v_star = a_v * 1e-3 / 2.0;
+    assert!((v_star - 4.66).abs() < 0.01, "{v_star}");
+    let grows = |v: f64, h: f64, rk4: bool| {
+        let mut x = sim::plant::State {
+            v,
+            omega: v / p.r + 0.1,
+            p: 0.0,
+            impulse: 0.0,
+        };
+        for i in 0..200 {
+            x = if rk4 {
+                p.rk4_step(&x, i as f64 * h, h, &|_| 0.0)
+            } else {
+                let d = p.deriv(&x, 0.0);
+                sim::plant::State {
+                    v: x.v + h * d.v,
+                    omega: (x.omega + h * d.omega).max(0.0),
+                    p: x.p,
+                    impulse: x.impulse,
+                }
+            };
+        }
+        (x.omega - x.v / p.r).abs() > 0.1
+    };
+    assert!(grows(0.9 * v_star, 1e-3, false), "Euler below v*");
+    assert!(!grows(1.1 * v_star, 1e-3, false), "Euler above v*");
+    assert!(!grows(0.9 * v_star, 1e-4, true), "RK4 at 0.1 ms");
+    assert!(!grows(1.0, 1e-4, true), "RK4 at 0.1 ms, 1 m/s");
 }

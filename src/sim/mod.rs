@@ -325,7 +325,7 @@ pub struct Summary {
     pub end: State,
     /// Initial wheel speed ω0 = v0/r (rad/s).
     pub omega0: f64,
-    /// Time with the wheel locked (ω = 0 while v > 0), s.
+    /// Time with the wheel locked and sliding (ω = 0 while v > v_ε), s.
     pub locked_s: f64,
     /// Number of samples emitted.
     pub samples: u64,
@@ -498,7 +498,7 @@ impl<'a> Simulator<'a> {
             let ti = t0 + i as f64 * h;
             self.x = self.plant.rk4_step(&self.x, ti, h, &u);
             self.steps += 1;
-            if self.x.omega == 0.0 && self.x.v > 0.0 {
+            if self.x.omega == 0.0 && self.x.v > self.plant.v_eps {
                 self.locked_s += h;
             }
             if self.x.v < self.cfg.v_stop {
