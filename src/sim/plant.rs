@@ -207,6 +207,27 @@ mod tests {
     }
 
     #[test]
+    fn released_brake_lets_a_locked_wheel_spin_up_to_free_rolling() {
+        let p = params();
+        let mut x = State {
+            v: 20.0,
+            omega: 0.0,
+            p: 0.0,
+            impulse: 0.0,
+        };
+        let h = 1e-4;
+        for i in 0..2000 {
+            x = p.rk4_step(&x, i as f64 * h, h, &|_| 0.0);
+        }
+        // After 0.2 s the tyre has spun the wheel back to (almost) free rolling, and the speed
+        // lost meanwhile matches the momentum balance m r Δv = J Δω (no brake impulse).
+        assert!(p.slip(&x) < 1e-3, "slip {}", p.slip(&x));
+        let lhs = p.m * p.r * (20.0 - x.v);
+        let rhs = p.j * x.omega;
+        assert!((lhs - rhs).abs() < 1e-9 * rhs, "{lhs} vs {rhs}");
+    }
+
+    #[test]
     fn rk4_is_fourth_order_on_the_lag() {
         // ṗ = (u − p)/τ with u = 1: exact p(t) = 1 − e^(−t/τ).
         let p = params();
