@@ -104,7 +104,9 @@ mod tests {
         assert!((d.peak_mu() - 1.170).abs() < 0.001, "{}", d.peak_mu());
         let c = Surface::Cobblestone.burckhardt();
         assert!((c.peak_slip() - 0.400).abs() < 0.001);
-        assert!((c.peak_mu() - 1.000).abs() < 0.001);
+        // Closed form: μ* = c1 − c3/c2 − c3·λ* = 0.9986 for (1.37, 6.46, 0.67).
+        assert!((c.peak_mu() - (1.37 - 0.67 / 6.46 - 0.67 * c.peak_slip())).abs() < 1e-12);
+        assert!((c.peak_mu() - 0.9986).abs() < 0.0001, "{}", c.peak_mu());
         assert!(d.dmu(d.peak_slip()).abs() < 1e-12);
     }
 

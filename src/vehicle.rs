@@ -49,7 +49,7 @@ impl Vehicle {
         let v: Vehicle = toml::from_str(text).map_err(|e| {
             let line = e
                 .span()
-                .map(|s| text[..s.start.min(text.len())].lines().count().max(1))
+                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
                 .unwrap_or(1);
             Error::input(format!("{name}:{line}: {}", e.message()))
         })?;

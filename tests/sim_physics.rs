@@ -559,7 +559,7 @@ fn default_scenario_is_the_documented_one() {
         (25.0, 0.2, 0.1, 200.0)
     );
     assert_eq!((c.actuator_tau_s, c.actuator_delay_s), (0.010, 0.005));
-    assert_eq!((c.dt, c.v_stop, c.duration_s), (1e-4, 1.0, 10.0));
+    assert_eq!((c.dt, c.v_stop, c.duration_s), (1e-4, 1.0, 30.0));
     assert_eq!(c.pid.ts, 0.01);
     assert_eq!(c.brake, BrakeMode::Pid);
     let s = SimConfig::default_sensors();

@@ -189,6 +189,8 @@ impl Args {
         if !(self.start_time.is_finite() && self.start_time >= 0.0) {
             return Err(Error::input("--start-time must be a non-negative number"));
         }
+        c.validate()
+            .map_err(|e| Error::input(format!("simulation settings: {e}")))?;
         Ok(c)
     }
 }
@@ -307,7 +309,7 @@ pub fn run(a: &Args) -> Result<()> {
             }
         }
     };
-    sim::run(&cfg, &vehicle, &mut on_sample, &mut on_truth);
+    let summary = sim::run(&cfg, &vehicle, &mut on_sample, &mut on_truth);
     let fin = log
         .finish()
         .map_err(|e| Error::io(format!("writing {out_name}"), e));
@@ -321,5 +323,30 @@ pub fn run(a: &Args) -> Result<()> {
     if let Some(e) = truth_err {
         return Err(e);
     }
-    fin
+    fin?;
+    let summary = summary?;
+    eprintln!(
+        "canekf simulate: {} on {} ({}), mass {} kg, v {:.2} → {:.2} m/s in {:.3} s; {} frames → {}{}",
+        match cfg.brake {
+            BrakeMode::Pid => format!("PID slip control at λ* {}", cfg.target_slip),
+            BrakeMode::Ramp => format!("pressure ramp {} bar/s", cfg.ramp_bar_per_s),
+        },
+        cfg.surface,
+        match summary.stop {
+            sim::StopReason::Stopped => "stopped",
+            sim::StopReason::Duration => "duration reached",
+        },
+        cfg.mass_kg,
+        cfg.v0,
+        summary.end.v,
+        summary.t_end,
+        summary.samples,
+        out_name,
+        if summary.locked_s > 0.0 {
+            format!(", wheel locked for {:.3} s", summary.locked_s)
+        } else {
+            String::new()
+        }
+    );
+    Ok(())
 }

@@ -152,7 +152,7 @@ impl Default for SimConfig {
             pid: PidGains::default(),
             dt: 1e-4,
             v_stop: 1.0,
-            duration_s: 10.0,
+            duration_s: 30.0,
             sensors: SimConfig::default_sensors(),
             seed: 0,
             slip_eps: 0.1,
@@ -546,43 +546,5 @@ impl<'a> Simulator<'a> {
             samples: self.samples,
             steps: self.steps,
         }
-    }
-}
-
-impl SimConfig {
-    /// PLACEHOLDER defaults for a surface.
-    pub fn for_surface(surface: Surface) -> SimConfig {
-        SimConfig {
-            surface,
-            friction_scale: 1.0,
-            mass_kg: 350.0,
-            v0: 25.0,
-            brake_onset_s: 0.2,
-            brake: BrakeMode::Pid,
-            target_slip: 0.1,
-            ramp_bar_per_s: 200.0,
-            p_max_bar: 200.0,
-            actuator_tau_s: 0.01,
-            actuator_delay_s: 0.005,
-            pid: PidGains {
-                kp: 0.0,
-                ki: 0.0,
-                kd: 0.0,
-                b: 1.0,
-                c: 0.0,
-                n: 10.0,
-                ts: 0.01,
-            },
-            dt: 1e-4,
-            v_stop: 1.0,
-            duration_s: 10.0,
-            sensors: Self::default_sensors(),
-            seed: 1,
-        }
-    }
-
-    /// PLACEHOLDER default sensors.
-    pub fn default_sensors() -> Vec<SensorSpec> {
-        vec![]
     }
 }

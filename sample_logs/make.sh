@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# Regenerate the sample logs with `canekf simulate` (see README.md in this folder).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release -q
+bin=target/release/canekf
+seed=1
+for s in dry-asphalt wet-asphalt cobblestone snow; do
+    "$bin" simulate --surface "$s" --seed "$seed" --duration 20 \
+        -o "sample_logs/$s.log" --truth "sample_logs/$s-truth.csv"
+    seed=$((seed + 1))
+done
