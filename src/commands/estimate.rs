@@ -130,8 +130,11 @@ impl Args {
 
 /// Build the estimator the arguments ask for.
 pub fn make_estimator(vehicle: &Vehicle, surface: Surface) -> Result<Box<dyn Estimator>> {
-    let _ = (vehicle, surface);
-    Err(Error::other("estimator not available yet"))
+    Ok(Box::new(crate::ekf::paper::PaperFilter::new(
+        vehicle,
+        surface,
+        &crate::ekf::paper::PaperConfig::default(),
+    )))
 }
 
 pub fn run(a: &Args) -> Result<()> {
