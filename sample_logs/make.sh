@@ -10,3 +10,4 @@ for s in dry-asphalt wet-asphalt cobblestone snow; do
         -o "sample_logs/$s.log" --truth "sample_logs/$s-truth.csv"
     seed=$((seed + 1))
 done
+"$bin" simulate --surface dry-asphalt --seed 1 --duration 20 -o sample_logs/dry-asphalt.asc

@@ -172,3 +172,38 @@ for m in can.CanutilsLogReader(sys.argv[2]):
         }
     }
 }
+
+/// The committed sample logs are exactly what `sample_logs/make.sh` makes with this build.
+#[test]
+fn sample_logs_are_reproducible() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let runs = [
+        ("dry-asphalt", 1, "log"),
+        ("wet-asphalt", 2, "log"),
+        ("cobblestone", 3, "log"),
+        ("snow", 4, "log"),
+        ("dry-asphalt", 1, "asc"),
+    ];
+    for (s, seed, ext) in runs {
+        let log = dir.path().join(format!("{s}.{ext}"));
+        let truth = dir.path().join(format!("{s}-truth.csv"));
+        run_ok(
+            canekf()
+                .args(["simulate", "--surface", s, "--seed", &seed.to_string()])
+                .args(["--duration", "20", "-o"])
+                .arg(&log)
+                .arg("--truth")
+                .arg(&truth),
+        );
+        let committed = root.join("sample_logs").join(format!("{s}.{ext}"));
+        assert!(
+            std::fs::read(&log).unwrap() == std::fs::read(&committed).unwrap(),
+            "{} differs from what `canekf simulate` makes now: run sample_logs/make.sh",
+            committed.display()
+        );
+        let committed = root.join("sample_logs").join(format!("{s}-truth.csv"));
+        assert!(std::fs::read(&truth).unwrap() == std::fs::read(&committed).unwrap());
+        assert!(std::fs::metadata(&committed).unwrap().len() <= 200_000);
+    }
+}
