@@ -4,7 +4,7 @@
 use crate::dbc::units::{self, Conversion, Quantity};
 use crate::dbc::{Database, SignalHandle};
 use crate::ekf::{Estimate, Estimator, MeasKind, Measurement};
-use crate::error::{Error, LineError, Result};
+use crate::error::{Error, Result};
 use crate::frame::{FrameKind, Record};
 use crate::track::TrackSink;
 use std::collections::HashMap;
@@ -167,12 +167,10 @@ impl Decoder {
 /// Counters of one run, for the summary.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Stats {
-    /// Frames read from the source.
+    /// Frames given to the pipeline.
     pub frames_read: u64,
     /// Frames of the bound messages (decoded into measurements).
     pub frames_decoded: u64,
-    /// Lines the reader rejected.
-    pub lines_rejected: u64,
     /// Measurements given to the estimator.
     pub measurements: u64,
     /// Track rows written.
@@ -189,10 +187,6 @@ pub struct Pipeline<'a> {
     pub stats: Stats,
     /// The last estimate produced.
     pub last: Option<Estimate>,
-    /// Rejected lines shown on stderr before only counting them.
-    pub show_rejected: u64,
-    /// Stop at the first rejected line.
-    pub strict: bool,
     last_t: f64,
     buf: Vec<Measurement>,
 }
@@ -205,28 +199,8 @@ impl<'a> Pipeline<'a> {
             sinks: Vec::new(),
             stats: Stats::default(),
             last: None,
-            show_rejected: 5,
-            strict: false,
             last_t: f64::NEG_INFINITY,
             buf: Vec::new(),
-        }
-    }
-
-    /// Feed one item of a reader. A rejected line is counted (and shown while fewer than
-    /// `show_rejected` were), or returned as an error with `strict`.
-    pub fn push(&mut self, item: std::result::Result<Record, LineError>) -> Result<()> {
-        match item {
-            Ok(rec) => self.record(&rec),
-            Err(e) => {
-                self.stats.lines_rejected += 1;
-                if self.strict {
-                    return Err(Error::Line(e));
-                }
-                if self.stats.lines_rejected <= self.show_rejected {
-                    eprintln!("canekf: warning: {e}");
-                }
-                Ok(())
-            }
         }
     }
 

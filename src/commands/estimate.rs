@@ -3,7 +3,7 @@
 use crate::dbc::Database;
 use crate::ekf::Estimator;
 use crate::error::{Error, Result};
-use crate::logfmt::{self, Format};
+use crate::logfmt::{Input, InputArgs, ReadStats};
 use crate::pipeline::{Decoder, Pipeline, SignalSpec, Stats};
 use crate::surface::Surface;
 use crate::track::csv::CsvTrack;
@@ -33,9 +33,8 @@ Vehicle file (TOML, SI keys; every key optional). The compiled-in defaults:
 pub struct Args {
     /// CAN log: candump (.log) or Vector ASC (.asc); `-` reads standard input.
     pub log: String,
-    /// Log format, overriding the file suffix.
-    #[arg(long, value_enum)]
-    pub format: Option<Format>,
+    #[command(flatten)]
+    pub input: InputArgs,
     /// DBC file (default: the bundled dbc/canekf.dbc).
     #[arg(long)]
     pub dbc: Option<PathBuf>,
@@ -79,9 +78,6 @@ pub struct Args {
     /// Output track CSV (`-` = standard output).
     #[arg(short, long, default_value = "-")]
     pub output: String,
-    /// Stop at the first malformed log line (exit code 2).
-    #[arg(long)]
-    pub strict: bool,
     /// No progress bar and no summary.
     #[arg(short, long)]
     pub quiet: bool,
@@ -146,60 +142,34 @@ pub fn run(a: &Args) -> Result<()> {
         vehicle.wheel_radius_m,
     )?;
     let estimator = make_estimator(&vehicle, a.surface)?;
-    let mut reader = logfmt::open(&a.log, a.format)?;
+    let mut input = Input::open(&a.log, &a.input)?.with_progress(!a.quiet);
     let mut pipe = Pipeline::new(decoder, estimator);
-    pipe.strict = a.strict;
     pipe.sinks.push(Box::new(CsvTrack::create(&a.output)?));
 
-    let bar = progress_bar(a.quiet, reader.total_bytes());
-    let mut n = 0u64;
     let result = (|| -> Result<()> {
-        while let Some(item) = reader.next() {
-            pipe.push(item)?;
-            n += 1;
-            if n.is_multiple_of(8192) {
-                bar.set_position(reader.bytes_read());
-            }
+        while let Some(rec) = input.next_record()? {
+            pipe.record(&rec)?;
         }
         Ok(())
     })();
-    bar.finish_and_clear();
     // Whatever happened, keep what was written.
     let fin = pipe.finish();
     result?;
     fin?;
+    let read = input.finish()?;
     if pipe.stats.frames_decoded == 0 {
         return Err(Error::input(format!(
             "{}: no frame of the wheel-speed or brake messages found ({} frames read)",
-            a.log, pipe.stats.frames_read
+            a.log, read.frames
         )));
     }
     if !a.quiet {
-        print_summary(a, &pipe.stats, pipe.last.as_ref());
+        print_summary(a, &read, &pipe.stats, pipe.last.as_ref());
     }
     Ok(())
 }
 
-/// A byte-progress bar on a terminal; hidden in pipes and with `--quiet`.
-pub fn progress_bar(quiet: bool, total: Option<u64>) -> indicatif::ProgressBar {
-    if quiet {
-        return indicatif::ProgressBar::hidden();
-    }
-    match total {
-        Some(n) => {
-            let pb = indicatif::ProgressBar::new(n);
-            if let Ok(style) = indicatif::ProgressStyle::with_template(
-                "{wide_bar} {bytes}/{total_bytes} {bytes_per_sec} eta {eta}",
-            ) {
-                pb.set_style(style);
-            }
-            pb
-        }
-        None => indicatif::ProgressBar::new_spinner(),
-    }
-}
-
-fn print_summary(a: &Args, s: &Stats, last: Option<&crate::ekf::Estimate>) {
+fn print_summary(a: &Args, r: &ReadStats, s: &Stats, last: Option<&crate::ekf::Estimate>) {
     eprintln!("canekf estimate: {} (surface {})", a.log, a.surface);
     if let Some(e) = last {
         eprintln!("  final mass      {:.1} ± {:.1} kg (1σ)", e.mass, e.mass_sd);
@@ -214,7 +184,7 @@ fn print_summary(a: &Args, s: &Stats, last: Option<&crate::ekf::Estimate>) {
     }
     eprintln!(
         "  frames read     {}\n  frames decoded  {}\n  lines rejected  {}\n  track rows      {}",
-        s.frames_read, s.frames_decoded, s.lines_rejected, s.rows
+        r.frames, s.frames_decoded, r.rejected, s.rows
     );
     if s.out_of_order > 0 {
         eprintln!(

@@ -1,0 +1,192 @@
+//! `canekf estimate` on the sample logs: inputs, signal choices, bad lines.
+
+mod common;
+use common::{canekf, col, read_csv, run_ok};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+
+fn sample(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("sample_logs")
+        .join(name)
+}
+
+fn final_mass(track: &Path) -> f64 {
+    let (h, rows) = read_csv(track);
+    rows.last().unwrap()[col(&h, "mass")]
+}
+
+#[test]
+fn candump_asc_and_stdin_give_the_same_track() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a.csv");
+    let b = dir.path().join("b.csv");
+    let c = dir.path().join("c.csv");
+    run_ok(
+        canekf()
+            .arg("estimate")
+            .arg(sample("dry-asphalt.log"))
+            .arg("-o")
+            .arg(&a),
+    );
+    run_ok(
+        canekf()
+            .arg("estimate")
+            .arg(sample("dry-asphalt.asc"))
+            .arg("-o")
+            .arg(&b),
+    );
+    let mut child = canekf()
+        .args(["estimate", "-", "-o"])
+        .arg(&c)
+        .stdin(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(&std::fs::read(sample("dry-asphalt.log")).unwrap())
+        .unwrap();
+    assert!(child.wait().unwrap().success());
+    let ta = std::fs::read_to_string(&a).unwrap();
+    assert_eq!(ta, std::fs::read_to_string(&b).unwrap());
+    assert_eq!(ta, std::fs::read_to_string(&c).unwrap());
+    let (_, truth) = read_csv(&sample("dry-asphalt-truth.csv"));
+    assert_eq!(ta.lines().count() - 1, truth.len());
+}
+
+#[test]
+fn brake_torque_signal_gives_the_same_mass_as_pressure() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("p.csv");
+    let t = dir.path().join("t.csv");
+    run_ok(
+        canekf()
+            .arg("estimate")
+            .arg(sample("wet-asphalt.log"))
+            .args(["--surface", "wet-asphalt", "-o"])
+            .arg(&p),
+    );
+    run_ok(
+        canekf()
+            .arg("estimate")
+            .arg(sample("wet-asphalt.log"))
+            .args([
+                "--surface",
+                "wet-asphalt",
+                "--brake-torque",
+                "Brake.BrakeTorque",
+                "-o",
+            ])
+            .arg(&t),
+    );
+    let (mp, mt) = (final_mass(&p), final_mass(&t));
+    // Torque = 10 N·m/bar × pressure, quantised at 0.1 N·m instead of 0.01 bar: the same signal.
+    assert!((mp - mt).abs() / mp < 0.002, "{mp} vs {mt}");
+    assert!((mp - 350.0).abs() / 350.0 < 0.02, "{mp}");
+}
+
+#[test]
+fn malformed_lines_are_reported_and_skipped_or_fatal_with_strict() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("bad.log");
+    let text = std::fs::read_to_string(sample("dry-asphalt.log")).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines.insert(100, "(0000000000.990000) can0 1A0#12345"); // odd number of hex digits
+    lines.insert(5, "this is not a candump line");
+    std::fs::write(&log, lines.join("\n") + "\n").unwrap();
+    let track = dir.path().join("t.csv");
+    let out = canekf()
+        .arg("estimate")
+        .arg(&log)
+        .arg("-o")
+        .arg(&track)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let name = log.display().to_string();
+    assert!(err.contains(&format!("{name}:102:")), "{err}");
+    assert!(err.contains("lines rejected  1"), "{err}");
+    let good = dir.path().join("good.csv");
+    run_ok(
+        canekf()
+            .arg("estimate")
+            .arg(sample("dry-asphalt.log"))
+            .arg("-o")
+            .arg(&good),
+    );
+    assert_eq!(
+        std::fs::read(&track).unwrap(),
+        std::fs::read(&good).unwrap()
+    );
+
+    let out = canekf()
+        .args(["estimate", "--strict"])
+        .arg(&log)
+        .arg("-o")
+        .arg(&track)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(&format!("{name}:102:")), "{err}");
+}
+
+#[test]
+fn unknown_signal_and_wrong_dbc_are_input_errors() {
+    let out = canekf()
+        .arg("estimate")
+        .arg(sample("dry-asphalt.log"))
+        .args(["--wheel-speed", "WheelSpeeds.NoSuchSignal"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("NoSuchSignal"), "{err}");
+
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("other.log");
+    std::fs::write(&log, "(1.000000) can0 123#00\n(1.010000) can0 123#01\n").unwrap();
+    let out = canekf().arg("estimate").arg(&log).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("no frame of the wheel-speed or brake messages"),
+        "{err}"
+    );
+}
+
+#[test]
+fn rpm_unit_override_scales_wheel_speed() {
+    // Declaring the rad/s signal as rpm scales ω by 2π/60 (an independent closed form).
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a.csv");
+    let b = dir.path().join("b.csv");
+    run_ok(
+        canekf()
+            .arg("estimate")
+            .arg(sample("dry-asphalt.log"))
+            .arg("-o")
+            .arg(&a),
+    );
+    run_ok(
+        canekf()
+            .arg("estimate")
+            .arg(sample("dry-asphalt.log"))
+            .args(["--wheel-speed-unit", "rpm", "-o"])
+            .arg(&b),
+    );
+    let (h, ra) = read_csv(&a);
+    let (_, rb) = read_csv(&b);
+    let w = col(&h, "omega");
+    // First row: the filter starts at the first measurement.
+    let ratio = rb[0][w] / ra[0][w];
+    assert!(
+        (ratio - std::f64::consts::PI / 30.0).abs() < 1e-3,
+        "{ratio}"
+    );
+}
