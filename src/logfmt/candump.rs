@@ -628,7 +628,10 @@ impl Iterator for Reader {
                     self.skipped += u64::from(!blank);
                     continue;
                 }
-                _ if blank || text.first() == Some(&b'\t') => continue,
+                _ if blank || matches!(text.first(), Some(b'\t' | b'#')) => {
+                    self.skipped += u64::from(!blank);
+                    continue;
+                }
                 Mode::Unknown => match parse_screen_line(text, now_ns()) {
                     Ok(p) => {
                         self.mode = Mode::Screen;
