@@ -1,0 +1,328 @@
+//! Interop with real peers: python-can (through `CANEKF_PYTHON`, or `.venv/bin/python` in the
+//! repository root) and can-utils `log2asc` / `asc2log` on PATH. Each test prints a SKIP line
+//! and returns when its peer is missing; CI (`.ci/run`) provides them.
+//!
+//! Frames are compared field by field (id, extended, kind, FD/BRS/ESI, length, data,
+//! direction, bus) with times relative to the first frame, exact to the microsecond.
+
+use canekf::frame::{Direction, FrameKind, Record};
+use canekf::logfmt;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn python() -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os("CANEKF_PYTHON") {
+        return Some(PathBuf::from(p));
+    }
+    let venv = root().join(".venv/bin/python");
+    venv.exists().then_some(venv)
+}
+
+fn have_tool(name: &str) -> bool {
+    Command::new(name).output().is_ok()
+}
+
+fn canekf(args: &[&str]) {
+    let out = Command::new(env!("CARGO_BIN_EXE_canekf"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "canekf {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// One frame in a peer-neutral form.
+#[derive(Debug, PartialEq, Clone)]
+struct Msg {
+    rel_us: i64,
+    ch: String,
+    id: u32,
+    ext: bool,
+    rtr: bool,
+    err: bool,
+    fd: bool,
+    brs: bool,
+    esi: bool,
+    len: u8,
+    data: String,
+    rx: bool,
+}
+
+impl Msg {
+    /// Error frames: only the fact, the time and the bus are comparable across tools.
+    fn normalised(mut self) -> Msg {
+        if self.err {
+            self.id = 0;
+            self.ext = false;
+            self.len = 0;
+            self.data.clear();
+            self.rx = true;
+        }
+        self
+    }
+}
+
+fn read_canekf(path: &Path, asc_channel_zero_based: bool) -> Vec<Msg> {
+    let recs: Vec<Record> = logfmt::open(path.to_str().unwrap(), None)
+        .unwrap()
+        .map(|r| r.unwrap())
+        .collect();
+    let t0 = recs[0].t_ns as i64;
+    recs.iter()
+        .map(|r| {
+            let f = &r.frame;
+            let mut ch = r.channel.to_string();
+            if asc_channel_zero_based && let Ok(n) = ch.parse::<u32>() {
+                ch = (n - 1).to_string();
+            }
+            Msg {
+                rel_us: (r.t_ns as i64 - t0) / 1000,
+                ch,
+                id: f.id,
+                ext: f.extended,
+                rtr: f.kind == FrameKind::Remote,
+                err: f.kind == FrameKind::Error,
+                fd: f.fd,
+                brs: f.brs,
+                esi: f.esi,
+                len: f.len,
+                data: f.data().iter().map(|b| format!("{b:02X}")).collect(),
+                rx: r.dir != Some(Direction::Tx),
+            }
+            .normalised()
+        })
+        .collect()
+}
+
+fn from_json(v: &serde_json::Value, t0: f64) -> Msg {
+    let mut ch = v["ch"].as_str().unwrap().to_string();
+    if v["err"].as_bool().unwrap() && ch == "None" {
+        // python-can's CanutilsLogReader sets no channel on error frames.
+        ch = "*".into();
+    }
+    Msg {
+        rel_us: ((v["t"].as_f64().unwrap() - t0) * 1e6).round() as i64,
+        ch,
+        id: v["id"].as_u64().unwrap() as u32,
+        ext: v["ext"].as_bool().unwrap(),
+        rtr: v["rtr"].as_bool().unwrap(),
+        err: v["err"].as_bool().unwrap(),
+        fd: v["fd"].as_bool().unwrap(),
+        brs: v["brs"].as_bool().unwrap(),
+        esi: v["esi"].as_bool().unwrap(),
+        len: v["dlc"].as_u64().unwrap() as u8,
+        data: v["data"].as_str().unwrap().to_string(),
+        rx: v["rx"].as_bool().unwrap(),
+    }
+    .normalised()
+}
+
+fn json_msgs(values: &[serde_json::Value]) -> Vec<Msg> {
+    let t0 = values[0]["t"].as_f64().unwrap();
+    values.iter().map(|v| from_json(v, t0)).collect()
+}
+
+fn read_python(py: &Path, file: &Path) -> Vec<Msg> {
+    let out = Command::new(py)
+        .arg(root().join("tests/interop/pycan.py"))
+        .arg("read")
+        .arg(file)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "python-can reading {}: {}",
+        file.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let values: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    json_msgs(&values)
+}
+
+/// Bus names replaced by their order of first appearance (tools number buses differently).
+fn by_appearance(mut v: Vec<Msg>) -> Vec<Msg> {
+    let mut seen: Vec<String> = Vec::new();
+    for m in &mut v {
+        let i = match seen.iter().position(|s| *s == m.ch) {
+            Some(i) => i,
+            None => {
+                seen.push(m.ch.clone());
+                seen.len() - 1
+            }
+        };
+        m.ch = format!("bus{i}");
+    }
+    v
+}
+
+fn assert_same(what: &str, a: &[Msg], b: &[Msg]) {
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        let (mut x, mut y) = (x.clone(), y.clone());
+        if x.ch == "*" {
+            x.ch = y.ch.clone();
+        }
+        if y.ch == "*" {
+            y.ch = x.ch.clone();
+        }
+        assert_eq!(x, y, "{what}: frame {i} differs");
+    }
+    assert_eq!(a.len(), b.len(), "{what}: frame counts differ");
+    assert!(a.len() >= 20, "{what}: only {} frames", a.len());
+}
+
+fn interop_set() -> PathBuf {
+    root().join("tests/data/candump/interop.candump")
+}
+
+#[test]
+fn python_can_writers_are_read_identically() {
+    let Some(py) = python() else {
+        println!(
+            "SKIP python_can_writers_are_read_identically: set CANEKF_PYTHON (python with python-can)"
+        );
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let st = Command::new(&py)
+        .arg(root().join("tests/interop/pycan.py"))
+        .arg("write")
+        .arg(dir.path())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let written: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("pc.json")).unwrap())
+            .unwrap();
+    let written = json_msgs(&written);
+
+    // ASCWriter: canekf reads exactly the messages python-can wrote (channel 0 → ASC 1), and
+    // what python-can's own ASCReader reads.
+    let asc = dir.path().join("pc.asc");
+    let ours = read_canekf(&asc, true);
+    assert_same("ASCWriter vs canekf", &written, &ours);
+    assert_same("ASCReader vs canekf", &read_python(&py, &asc), &ours);
+
+    // CanutilsLogWriter: what python-can's CanutilsLogReader reads of it. (The writer itself
+    // drops the length of remote frames, `321#R`, so compare with the file, not the messages.)
+    let log = dir.path().join("pc.log");
+    let ours = read_canekf(&log, false);
+    assert_same(
+        "CanutilsLogReader vs canekf",
+        &read_python(&py, &log),
+        &ours,
+    );
+    let remote_lens: Vec<u8> = ours.iter().filter(|m| m.rtr).map(|m| m.len).collect();
+    assert_eq!(remote_lens, [0, 0]);
+}
+
+#[test]
+fn canekf_files_are_read_identically_by_python_can() {
+    let Some(py) = python() else {
+        println!("SKIP canekf_files_are_read_identically_by_python_can: set CANEKF_PYTHON");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("ours.log");
+    let asc = dir.path().join("ours.asc");
+    let set = interop_set();
+    canekf(&[
+        "convert",
+        set.to_str().unwrap(),
+        log.to_str().unwrap(),
+        "--direction",
+    ]);
+    canekf(&["convert", set.to_str().unwrap(), asc.to_str().unwrap()]);
+    let from_log = read_canekf(&log, false);
+    assert_same(
+        "candump: python-can vs canekf",
+        &read_python(&py, &log),
+        &from_log,
+    );
+    let from_asc = read_canekf(&asc, true);
+    assert_same(
+        "ASC: python-can vs canekf",
+        &read_python(&py, &asc),
+        &from_asc,
+    );
+    // And the two files hold the same frames.
+    assert_same(
+        "candump vs ASC",
+        &by_appearance(from_log),
+        &by_appearance(from_asc),
+    );
+}
+
+#[test]
+fn can_utils_log2asc_and_asc2log_agree() {
+    if !have_tool("log2asc") || !have_tool("asc2log") {
+        println!("SKIP can_utils_log2asc_and_asc2log_agree: can-utils log2asc/asc2log not on PATH");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    let set = interop_set();
+    canekf(&[
+        "convert",
+        set.to_str().unwrap(),
+        d("ours.log").to_str().unwrap(),
+    ]);
+    canekf(&[
+        "convert",
+        set.to_str().unwrap(),
+        d("ours.asc").to_str().unwrap(),
+    ]);
+    let reference = by_appearance(read_canekf(&d("ours.log"), false));
+
+    // log2asc reads the candump file canekf wrote; canekf reads log2asc's ASC.
+    let st = Command::new("log2asc")
+        .args([
+            "-I",
+            d("ours.log").to_str().unwrap(),
+            "-O",
+            d("l2a.asc").to_str().unwrap(),
+            "can0",
+            "can1",
+        ])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    assert_same(
+        "log2asc output read by canekf",
+        &reference,
+        &by_appearance(read_canekf(&d("l2a.asc"), false)),
+    );
+    // `canekf convert` and log2asc agree on the frames.
+    assert_same(
+        "canekf convert vs log2asc",
+        &by_appearance(read_canekf(&d("ours.asc"), false)),
+        &by_appearance(read_canekf(&d("l2a.asc"), false)),
+    );
+
+    // asc2log reads the ASC canekf wrote; canekf reads asc2log's candump file.
+    let out = Command::new("asc2log")
+        .args([
+            "-I",
+            d("ours.asc").to_str().unwrap(),
+            "-O",
+            d("a2l.log").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    assert_same(
+        "asc2log output read by canekf",
+        &reference,
+        &by_appearance(read_canekf(&d("a2l.log"), false)),
+    );
+}
