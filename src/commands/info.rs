@@ -98,6 +98,11 @@ pub fn run(a: &Args) -> Result<()> {
             e.fd |= rec.frame.fd;
         }
     }
+    let names: Vec<Option<std::sync::Arc<str>>> = s
+        .per_channel
+        .iter()
+        .map(|(c, _)| input.interface_name(c))
+        .collect();
     let format = input.format();
     let name = input.name().to_string();
     let stats = input.finish()?;
@@ -144,7 +149,11 @@ pub fn run(a: &Args) -> Result<()> {
     let chans: Vec<String> = s
         .per_channel
         .iter()
-        .map(|(c, n)| format!("{c} ({n} frames)"))
+        .zip(&names)
+        .map(|((c, n), name)| match name {
+            Some(name) => format!("{c} = {name} ({n} frames)"),
+            None => format!("{c} ({n} frames)"),
+        })
         .collect();
     writeln!(o, "buses:      {}", chans.join(", ")).map_err(w)?;
     if !a.no_ids && !s.per_id.is_empty() {

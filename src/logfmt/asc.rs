@@ -172,13 +172,20 @@ fn num(tok: &[u8], base: Base, max: u32) -> Option<u32> {
         return None;
     }
     let mut v: u64 = 0;
-    for &c in tok {
-        let d = match base {
-            Base::Hex => nibble(c)? as u64,
-            Base::Dec if c.is_ascii_digit() => (c - b'0') as u64,
-            Base::Dec => return None,
-        };
-        v = v * if base == Base::Hex { 16 } else { 10 } + d;
+    match base {
+        Base::Hex => {
+            for &c in tok {
+                v = (v << 4) | nibble(c)? as u64;
+            }
+        }
+        Base::Dec => {
+            for &c in tok {
+                if !c.is_ascii_digit() {
+                    return None;
+                }
+                v = v * 10 + (c - b'0') as u64;
+            }
+        }
     }
     (v <= max as u64).then_some(v as u32)
 }
@@ -565,16 +572,20 @@ impl Iterator for Reader {
             }
             let mut toks: [&[u8]; 100] = [b""; 100];
             let mut n = 0;
-            for t in line
-                .text
-                .split(|c| c.is_ascii_whitespace())
-                .filter(|t| !t.is_empty())
-            {
-                if n == toks.len() {
-                    break;
+            let text = line.text;
+            let mut i = 0;
+            while i < text.len() && n < toks.len() {
+                while i < text.len() && text[i].is_ascii_whitespace() {
+                    i += 1;
                 }
-                toks[n] = t;
-                n += 1;
+                let start = i;
+                while i < text.len() && !text[i].is_ascii_whitespace() {
+                    i += 1;
+                }
+                if i > start {
+                    toks[n] = &text[start..i];
+                    n += 1;
+                }
             }
             if n == 0 {
                 continue;
