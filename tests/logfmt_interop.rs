@@ -326,3 +326,68 @@ fn can_utils_log2asc_and_asc2log_agree() {
         &by_appearance(read_canekf(&d("a2l.log"), false)),
     );
 }
+
+#[test]
+fn asc_with_interface_name_comments_is_read_by_peers() {
+    // Interface names that are not can<N> are kept in `// canekf channel N = NAME` comments;
+    // the peers must skip those lines and read the same frames.
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    let mut text = String::new();
+    for i in 0..30u32 {
+        let ch = ["vcan0", "vcan10", "can-fd.2"][i as usize % 3];
+        text.push_str(&format!(
+            "(1700000000.{:06}) {ch} {:03X}#{:02X}{:02X}\n",
+            i * 1000 + 7,
+            0x100 + i,
+            i,
+            255 - i
+        ));
+    }
+    std::fs::write(d("named.log"), text).unwrap();
+    canekf(&[
+        "convert",
+        d("named.log").to_str().unwrap(),
+        d("named.asc").to_str().unwrap(),
+    ]);
+    let asc_text = std::fs::read_to_string(d("named.asc")).unwrap();
+    assert!(asc_text.contains("// canekf channel 2 = vcan10"));
+    let reference = by_appearance(read_canekf(&d("named.log"), false));
+    // canekf itself restores the names when converting back.
+    canekf(&[
+        "convert",
+        d("named.asc").to_str().unwrap(),
+        d("back.log").to_str().unwrap(),
+    ]);
+    assert_eq!(
+        std::fs::read_to_string(d("back.log")).unwrap(),
+        std::fs::read_to_string(d("named.log")).unwrap()
+    );
+    match python() {
+        Some(py) => assert_same(
+            "python-can ASCReader on named ASC",
+            &reference,
+            &by_appearance(read_python(&py, &d("named.asc"))),
+        ),
+        None => println!("SKIP python-can part: set CANEKF_PYTHON"),
+    }
+    if have_tool("asc2log") {
+        let st = Command::new("asc2log")
+            .args([
+                "-I",
+                d("named.asc").to_str().unwrap(),
+                "-O",
+                d("a2l.log").to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        assert!(st.status.success());
+        assert_same(
+            "asc2log on named ASC",
+            &reference,
+            &by_appearance(read_canekf(&d("a2l.log"), false)),
+        );
+    } else {
+        println!("SKIP asc2log part: can-utils not on PATH");
+    }
+}
