@@ -110,6 +110,21 @@ fn empty_binary_missing_and_truncated_files() {
         .success()
         .stdout(predicate::str::contains("frames:     1 "))
         .stderr(predicate::str::contains(format!("{trunc}:2: odd number of hex digits in data (truncated last line: the file ends without a newline)")));
+    let asc_as_log = write(
+        dir.path(),
+        "really-asc.log",
+        b"date Tue Nov 14 22:13:20 2023\nbase hex  timestamps absolute\n 0.5 1 123 Rx d 1 01\n",
+    );
+    canekf()
+        .args(["info", &asc_as_log])
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("no CAN frames found (3 lines skipped as comments or non-frame events); if this is not a candump log, give --format"));
+    canekf()
+        .args(["info", "--format", "asc", &asc_as_log])
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("frames:     1 "));
     let junk = write(dir.path(), "j.log", b"(1.0) x\n(2.0) y\n");
     canekf()
         .args(["info", &junk])

@@ -13,7 +13,13 @@
 //! The id *width* decides its kind: 3 hex digits standard, 8 extended (value notwithstanding); an
 //! 8-digit id with CAN_ERR_FLAG (0x20000000) is an error frame. Any number of fraction digits is
 //! accepted (parsed as an integer, exact to the nanosecond). Lines not starting with `(` are
-//! comments. The screen format is recognised when the first frame line of the input is in it.
+//! comments.
+//!
+//! The screen format is recognised when the first frame line of the input is in it (then lines
+//! starting with `#` or a tab, such as the `-e` error details, are skipped). Its timestamps:
+//! `-ta`/`-tz` seconds as written; `-tA` wall-clock dates are local time without a zone and
+//! are read as UTC; `-td` deltas cannot be told from `-tz` and are read as written; without
+//! `-t` the time of reading is used (for `candump can0 | canekf … -`).
 //!
 //! The writer writes exactly what `candump -l` writes: `(%010u.%06u) iface ID#DATA`, uppercase
 //! hex, FD as `##` plus the flag nibble with FDF set (as can-utils ≥ 2025.01 does).

@@ -293,8 +293,9 @@ impl Input {
     }
 
     /// Read to the end (if not done), print the total of rejected lines when more were
-    /// rejected than shown, and return the counts. Errors when no frame at all could be read
-    /// from a file that had malformed lines, or when `--iface`/`--channel` matched nothing.
+    /// rejected than shown, and return the counts. Errors (exit code 2) when the log holds no
+    /// frame at all (only malformed lines, or only comments and other events), or when
+    /// `--iface`/`--channel` matched nothing.
     pub fn finish(mut self) -> Result<ReadStats> {
         while self.next_record()?.is_some() {}
         let stats = self.stats();
@@ -319,6 +320,14 @@ impl Input {
             return Err(Error::input(format!(
                 "{}: no frame could be read, {} malformed lines{first}",
                 self.name, stats.rejected
+            )));
+        }
+        if stats.frames == 0 && stats.other_bus == 0 && stats.rejected == 0 {
+            return Err(Error::input(format!(
+                "{}: no CAN frames found ({} lines skipped as comments or non-frame events); if this is not a {} log, give --format",
+                self.name,
+                stats.skipped,
+                self.format.name()
             )));
         }
         if stats.frames == 0
