@@ -33,8 +33,8 @@ pub struct InputArgs {
     /// Log format [default: from the suffix (.log candump, .asc Vector ASC), else detected from the content]
     #[arg(long, value_enum, value_name = "FORMAT")]
     pub format: Option<Format>,
-    /// Read only the frames of this interface (candump name such as `can0`; on an ASC log
-    /// `canN` selects channel N+1)
+    /// Read only the frames of this interface (candump name such as `can0`; on an ASC log:
+    /// the name canekf recorded for a channel, else `canN` selects channel N+1)
     #[arg(long, value_name = "NAME", conflicts_with = "channel")]
     pub iface: Option<String>,
     /// Read only the frames of this channel (ASC channel number, 1-based; on a candump log
