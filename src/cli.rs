@@ -19,13 +19,18 @@ pub struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
+#[allow(clippy::large_enum_variant)] // parsed once; boxing buys nothing
 pub enum Command {
     /// Simulate a closed-loop braking run and write it as a CAN log plus ground truth.
     Simulate(commands::simulate::Args),
     /// Decode a CAN log with a DBC and estimate slip, friction, speed and mass.
-    Estimate(Box<commands::estimate::Args>),
+    Estimate(commands::estimate::Args),
+    /// Convert a log between candump and Vector ASC.
+    Convert(commands::convert::Args),
+    /// Show what is in a log: format, buses, time span, frames per id, rejected lines.
+    Info(commands::info::Args),
     /// Decode a CAN log with a DBC and write chosen signals as CSV on the log's time axis.
-    Decode(Box<commands::decode::Args>),
+    Decode(commands::decode::Args),
 }
 
 #[cfg(test)]

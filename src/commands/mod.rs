@@ -1,7 +1,9 @@
 //! One module per subcommand: each turns its arguments into a checked configuration and runs it.
 
+pub mod convert;
 pub mod decode;
 pub mod estimate;
+pub mod info;
 pub mod simulate;
 
 use crate::cli::{Cli, Command};
@@ -12,6 +14,8 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Simulate(a) => simulate::run(&a),
         Command::Estimate(a) => estimate::run(&a),
+        Command::Convert(a) => convert::run(&a),
+        Command::Info(a) => info::run(&a),
         Command::Decode(a) => decode::run(&a),
     }
 }

@@ -1,1 +1,104 @@
-//! Estimators. PLACEHOLDER.
+//! Estimators behind one trait. The pipeline feeds [`Measurement`]s in time order; every
+//! wheel-speed measurement yields one [`Estimate`] row of the track.
+
+pub mod core;
+pub mod paper;
+pub mod quarter;
+pub mod simfeed;
+
+use crate::surface::Surface;
+
+/// What a measurement is. All values in SI units (rad/s, N·m, m/s, m/s²).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum MeasKind {
+    /// Braked wheel's angular speed ω (rad/s).
+    WheelSpeed,
+    /// Brake torque T_b (N·m): an input, held until the next one (zero-order hold).
+    BrakeTorque,
+    /// Reference vehicle speed v_ref (m/s).
+    VehicleSpeed,
+    /// Longitudinal specific force a_x (m/s², positive forward).
+    Accel,
+}
+
+/// One decoded, SI-converted measurement.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Measurement {
+    /// Time in seconds (the log's time base).
+    pub t: f64,
+    pub kind: MeasKind,
+    pub value: f64,
+}
+
+/// The estimate after a wheel-speed update: one row of the track CSV.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    pub t: f64,
+    pub omega: f64,
+    pub v: f64,
+    pub slip: f64,
+    pub mu: f64,
+    pub mass: f64,
+    pub omega_sd: f64,
+    pub v_sd: f64,
+    pub slip_sd: f64,
+    pub mu_sd: f64,
+    pub mass_sd: f64,
+    /// Most probable road class (the given one for single-model filters).
+    pub surface: Surface,
+    /// Class probabilities in [`Surface::ALL`] order.
+    pub p_surface: [f64; 4],
+    /// Normalised innovation squared of the wheel-speed update.
+    pub nis: f64,
+    /// False when the consistency monitor says the estimate has not converged.
+    pub healthy: bool,
+}
+
+/// A filter over the quarter-car braking model.
+pub trait Estimator {
+    /// Feed one measurement (time-ordered). Returns a track row for wheel-speed measurements.
+    fn step(&mut self, m: &Measurement) -> Option<Estimate>;
+    /// Short name for summaries (`paper`, `bank`).
+    fn name(&self) -> &'static str;
+    /// What the filter concluded so far (final mass ± σ, health, counters).
+    fn summary(&self) -> Summary {
+        Summary::default()
+    }
+}
+
+/// The filter's conclusion at the end of a run (or so far).
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct Summary {
+    /// Last estimate of the quarter mass and its standard deviation (kg).
+    pub mass: f64,
+    pub mass_sd: f64,
+    /// Most probable road class and the class probabilities in [`Surface::ALL`] order.
+    pub surface: Option<Surface>,
+    pub p_surface: [f64; 4],
+    /// Whether the last estimate passed the consistency monitor.
+    pub healthy: bool,
+    /// Fraction of wheel-speed updates flagged unhealthy.
+    pub unhealthy_fraction: f64,
+    /// Mean NIS of the wheel-speed updates over the whole run.
+    pub nis_mean: f64,
+    /// Wheel-speed updates seen, and measurements rejected (gate, S ≤ 0, non-finite input).
+    pub wheel_updates: usize,
+    pub rejected: usize,
+    /// Braking events (filled by filters that segment the log).
+    pub events: Vec<BrakeEvent>,
+}
+
+/// One braking event of a long log.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BrakeEvent {
+    pub start: f64,
+    pub end: f64,
+    pub v_start: f64,
+    pub v_end: f64,
+    pub surface: Surface,
+    pub p_surface: f64,
+    pub peak_mu: f64,
+    pub mass: f64,
+    pub mass_sd: f64,
+    pub healthy: bool,
+}

@@ -33,8 +33,8 @@ pub struct InputArgs {
     /// Log format [default: from the suffix (.log candump, .asc Vector ASC), else detected from the content]
     #[arg(long, value_enum, value_name = "FORMAT")]
     pub format: Option<Format>,
-    /// Read only the frames of this interface (candump name such as `can0`; on an ASC log
-    /// `canN` selects channel N+1)
+    /// Read only the frames of this interface (candump name such as `can0`; on an ASC log:
+    /// the name canekf recorded for a channel, else `canN` selects channel N+1)
     #[arg(long, value_name = "NAME", conflicts_with = "channel")]
     pub iface: Option<String>,
     /// Read only the frames of this channel (ASC channel number, 1-based; on a candump log
@@ -50,34 +50,57 @@ impl InputArgs {
     /// The bus selection as a matcher; `None` when every bus is read.
     pub fn selector(&self) -> Option<BusSelector> {
         if let Some(name) = &self.iface {
-            let alt = name
-                .strip_prefix("can")
-                .and_then(|n| n.parse::<u32>().ok())
-                .map(|k| (k + 1).to_string());
-            Some(BusSelector {
-                label: format!("interface {name}"),
-                names: [Some(name.clone()), alt],
-            })
+            Some(BusSelector::Iface(name.clone()))
         } else {
-            self.channel.map(|n| BusSelector {
-                label: format!("channel {n}"),
-                names: [Some(n.to_string()), Some(format!("can{}", n - 1))],
-            })
+            self.channel.map(BusSelector::Channel)
         }
     }
 }
 
-/// Matches a record's channel against `--iface` / `--channel`.
+/// `--iface NAME` or `--channel N`.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct BusSelector {
-    label: String,
-    names: [Option<String>; 2],
+pub enum BusSelector {
+    Iface(String),
+    Channel(u32),
 }
 
 impl BusSelector {
-    /// True when a record on `channel` is selected.
-    pub fn matches(&self, channel: &str) -> bool {
-        self.names.iter().flatten().any(|n| n == channel)
+    /// True when a record on `channel` is selected. `named` is the interface name the log
+    /// records for an ASC channel, if any. `--iface canK` also selects ASC channel K+1 when
+    /// the log records no name; `--channel N` also selects candump interface `can<N-1>`.
+    pub fn matches(&self, channel: &str, named: Option<&str>) -> bool {
+        let numeric = !channel.is_empty() && channel.bytes().all(|c| c.is_ascii_digit());
+        match self {
+            BusSelector::Iface(name) => match named {
+                Some(n) => n == name,
+                None if numeric => {
+                    channel == name
+                        || name
+                            .strip_prefix("can")
+                            .and_then(|k| k.parse::<u32>().ok())
+                            .is_some_and(|k| channel.parse::<u32>().ok() == Some(k + 1))
+                }
+                None => channel == name,
+            },
+            BusSelector::Channel(n) => {
+                if numeric {
+                    channel.parse::<u32>().ok() == Some(*n)
+                } else {
+                    channel
+                        .strip_prefix("can")
+                        .and_then(|k| k.parse::<u32>().ok())
+                        == Some(n - 1)
+                        && channel[3..] == (n - 1).to_string()
+                }
+            }
+        }
+    }
+
+    fn label(&self) -> String {
+        match self {
+            BusSelector::Iface(n) => format!("interface {n}"),
+            BusSelector::Channel(n) => format!("channel {n}"),
+        }
     }
 }
 
@@ -194,6 +217,11 @@ impl Input {
         (self.reader.bytes_read(), self.reader.total_bytes())
     }
 
+    /// The interface name the log records for `channel` (see [`FrameReader::interface_name`]).
+    pub fn interface_name(&self, channel: &str) -> Option<Arc<str>> {
+        self.reader.interface_name(channel)
+    }
+
     /// The first malformed line, if any.
     pub fn first_error(&self) -> Option<&LineError> {
         self.first_error.as_ref()
@@ -225,7 +253,10 @@ impl Input {
                         self.seen.push(rec.channel.clone());
                     }
                     if let Some(sel) = &self.select
-                        && !sel.matches(&rec.channel)
+                        && !sel.matches(
+                            &rec.channel,
+                            self.reader.interface_name(&rec.channel).as_deref(),
+                        )
                     {
                         self.stats.other_bus += 1;
                         continue;
@@ -262,8 +293,9 @@ impl Input {
     }
 
     /// Read to the end (if not done), print the total of rejected lines when more were
-    /// rejected than shown, and return the counts. Errors when no frame at all could be read
-    /// from a file that had malformed lines, or when `--iface`/`--channel` matched nothing.
+    /// rejected than shown, and return the counts. Errors (exit code 2) when the log holds no
+    /// frame at all (only malformed lines, or only comments and other events), or when
+    /// `--iface`/`--channel` matched nothing.
     pub fn finish(mut self) -> Result<ReadStats> {
         while self.next_record()?.is_some() {}
         let stats = self.stats();
@@ -290,6 +322,14 @@ impl Input {
                 self.name, stats.rejected
             )));
         }
+        if stats.frames == 0 && stats.other_bus == 0 && stats.rejected == 0 {
+            return Err(Error::input(format!(
+                "{}: no CAN frames found ({} lines skipped as comments or non-frame events); if this is not a {} log, give --format",
+                self.name,
+                stats.skipped,
+                self.format.name()
+            )));
+        }
         if stats.frames == 0
             && stats.other_bus > 0
             && let Some(sel) = &self.select
@@ -298,7 +338,7 @@ impl Input {
             return Err(Error::input(format!(
                 "{}: no frames on {} (the log has: {})",
                 self.name,
-                sel.label,
+                sel.label(),
                 names.join(", ")
             )));
         }
@@ -324,13 +364,17 @@ mod tests {
             ..InputArgs::default()
         };
         let s = a.selector().unwrap();
-        assert!(s.matches("can1") && s.matches("2") && !s.matches("1") && !s.matches("can2"));
+        assert!(s.matches("can1", None) && s.matches("2", None));
+        assert!(!s.matches("1", None) && !s.matches("can2", None));
+        // An ASC channel the log names: the name decides.
+        assert!(!s.matches("2", Some("vcan1")) && s.matches("3", Some("can1")));
         let a = InputArgs {
             channel: Some(1),
             ..InputArgs::default()
         };
         let s = a.selector().unwrap();
-        assert!(s.matches("1") && s.matches("can0") && !s.matches("can1"));
+        assert!(s.matches("1", None) && s.matches("can0", None) && s.matches("1", Some("x")));
+        assert!(!s.matches("can1", None) && !s.matches("can01", None) && !s.matches("2", None));
         assert!(InputArgs::default().selector().is_none());
     }
 }
