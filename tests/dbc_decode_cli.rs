@@ -462,3 +462,33 @@ fn output_file_is_written() {
         "t,LongAccel.LongAccel\n1.020000,-9.81\n"
     );
 }
+
+#[test]
+fn vector_asc_gives_the_same_csv_as_candump() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("a.log");
+    let asc = dir.path().join("a.asc");
+    let db = Database::bundled();
+    std::fs::write(&log, random_log(&db, 400, &|_, _| None, &mut Rng(5))).unwrap();
+    canekf()
+        .arg("convert")
+        .arg(&log)
+        .arg(&asc)
+        .assert()
+        .success();
+    let run = |p: &Path| {
+        canekf()
+            .arg("decode")
+            .arg(p)
+            .args(["-s", "WheelSpeed_FL,BrakeTorque,LongAccel,VehicleSpeed"])
+            .assert()
+            .success()
+            .get_output()
+            .stdout
+            .clone()
+    };
+    let a = String::from_utf8(run(&log)).unwrap();
+    let b = String::from_utf8(run(&asc)).unwrap();
+    assert!(a.lines().count() > 300, "{a}");
+    assert_eq!(a, b);
+}
