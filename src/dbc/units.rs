@@ -25,9 +25,9 @@ impl Quantity {
     pub fn override_flag(self) -> &'static str {
         match self {
             Quantity::WheelSpeed => "--wheel-speed-unit",
-            Quantity::Speed => "--speed-unit",
-            Quantity::Pressure => "--brake-unit",
-            Quantity::Torque => "--torque-unit",
+            Quantity::Speed => "--vehicle-speed-unit",
+            // The brake signal is a pressure or a torque; one flag for both (as `estimate`).
+            Quantity::Pressure | Quantity::Torque => "--brake-unit",
             Quantity::Accel => "--accel-unit",
         }
     }
@@ -249,6 +249,8 @@ mod tests {
             "{e}"
         );
         let e = to_si("km/h", Quantity::Torque, 0.3).unwrap_err();
-        assert!(e.contains("--torque-unit"), "{e}");
+        assert!(e.contains("--brake-unit"), "{e}");
+        let e = to_si("rpm", Quantity::Speed, 0.3).unwrap_err();
+        assert!(e.contains("--vehicle-speed-unit"), "{e}");
     }
 }
