@@ -91,7 +91,14 @@ fn locate(text: &str, e: &DbcError) -> (Option<usize>, String) {
                 let rest = l.trim_start().strip_prefix("--> ")?;
                 rest.split(':').next()?.trim().parse::<usize>().ok()
             });
-            (line, p.variant.message().to_string())
+            let msg = p.variant.message().to_string();
+            // At the top level pest lists every statement keyword; say it in words instead.
+            let msg = if msg.starts_with("expected EOI") {
+                "not a statement the DBC grammar knows".to_string()
+            } else {
+                msg
+            };
+            (line, msg)
         }
         other => {
             // Errors raised after the grammar matched carry no position; find the offending
@@ -103,13 +110,19 @@ fn locate(text: &str, e: &DbcError) -> (Option<usize>, String) {
                 | DbcError::UnknownMultiplexIndicator(t)
                 | DbcError::InvalidNumericValue(t) => Some(t.clone()),
                 DbcError::MessageIdOutOfRange(v) => Some(v.to_string()),
+                // "BU_EV_REL_ not yet implemented": the keyword of the refused statement.
+                DbcError::NotImplemented(what) => {
+                    what.split_whitespace().next().map(str::to_string)
+                }
                 _ => None,
             };
+            // Only statement lines count: the indented symbol list of `NS_` names keywords too.
             let line = token.as_ref().and_then(|t| {
                 text.split('\n')
                     .position(|l| {
-                        l.split(|c: char| c.is_whitespace() || "|@():[],;".contains(c))
-                            .any(|w| w == t)
+                        !l.starts_with('\t')
+                            && l.split(|c: char| c.is_whitespace() || "|@():[],;".contains(c))
+                                .any(|w| w == t)
                     })
                     .map(|i| i + 1)
             });
