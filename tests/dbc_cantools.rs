@@ -492,3 +492,69 @@ fn honda_like_multiplexed_status_decodes_like_cantools() {
         assert_eq!(db.decode(fl, &f0), Some(291.0 * 0.05));
     }
 }
+
+/// encode(decode(frame)) restores every bit the present signals cover, on whole generated
+/// messages (several signals, both byte orders, mux): the encoder is the decoder's inverse.
+/// Signals whose raw value an f64 cannot carry exactly through the scaling are left out
+/// (integers above 53 bits, or above 32 bits with a non-unit scale; NaN floats).
+#[test]
+fn generated_messages_encode_back_to_the_same_bits() {
+    use canekf::dbc::ValueKind;
+    let mut rng = Rng(2024);
+    let g = generate(&mut rng, 40);
+    let db = Database::parse(&g.text, "gen.dbc").unwrap();
+    let mut checked = 0;
+    for (mi, m) in db.messages().iter().enumerate() {
+        for _ in 0..50 {
+            let mut data = rng.bytes(m.size);
+            for s in m.signals.iter().filter(|s| s.is_multiplexor) {
+                if let Some((_, _, vals)) = g
+                    .mux
+                    .iter()
+                    .find(|(gm, gs, _)| *gm == m.name && *gs == s.name)
+                {
+                    s.layout.insert(&mut data, *rng.pick(vals));
+                }
+            }
+            let f = frame_for(&db, mi, &data);
+            let mut values = Vec::new();
+            db.decode_all(mi, &f, |si, v| values.push((si, v)));
+            let exact = |si: usize, bits: u64| {
+                let s = &m.signals[si];
+                let unit_scale = s.factor == 1.0 && s.offset == 0.0;
+                match s.kind {
+                    ValueKind::Float32 => unit_scale && !f32::from_bits(bits as u32).is_nan(),
+                    ValueKind::Float64 => unit_scale && !f64::from_bits(bits).is_nan(),
+                    _ => s.layout.len <= 32 || (unit_scale && s.layout.len <= 53),
+                }
+            };
+            let keep: Vec<(usize, f64)> = values
+                .iter()
+                .copied()
+                .filter(|&(si, _)| {
+                    let h = canekf::dbc::SignalHandle {
+                        message: mi,
+                        signal: si,
+                    };
+                    exact(si, db.decode_bits(h, &f).unwrap()) || m.signals[si].is_multiplexor
+                })
+                .collect();
+            let enc = db.encode(mi, &keep).unwrap();
+            for &(si, _) in &keep {
+                let h = canekf::dbc::SignalHandle {
+                    message: mi,
+                    signal: si,
+                };
+                assert_eq!(
+                    db.decode_bits(h, &enc),
+                    db.decode_bits(h, &f),
+                    "{}.{} in {f:?}",
+                    m.name,
+                    m.signals[si].name
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 5000, "{checked}");
+}
