@@ -154,7 +154,10 @@ pub struct Database {
     /// Extended ids (masked) → message index.
     ext_index: HashMap<u32, usize, BuildHasherDefault<IdHasher>>,
     id_mask: u32,
+    /// Load warnings, then the id-collision warnings of the current index.
     warnings: Vec<String>,
+    /// How many of `warnings` come from loading (the rest are rebuilt by `reindex`).
+    load_warnings: usize,
 }
 
 /// A multiplicative hash for CAN ids: they are not attacker-chosen keys, and SipHash would cost
@@ -219,6 +222,7 @@ impl Database {
             std_index: Vec::new(),
             ext_index: HashMap::default(),
             id_mask: u32::MAX,
+            load_warnings: warnings.len(),
             warnings,
         };
         db.reindex();
@@ -263,6 +267,7 @@ impl Database {
     }
 
     fn reindex(&mut self) {
+        self.warnings.truncate(self.load_warnings);
         self.std_index = vec![0; 0x800];
         self.ext_index.clear();
         let mask = self.id_mask;
@@ -596,6 +601,21 @@ VAL_ 200 Gear 0 "P" 1 "R" 2 "N" 3 "D" ;
     }
 
     #[test]
+    fn id_collisions_warn_once_per_index() {
+        let text =
+            "VERSION \"\"\nNS_ :\nBS_:\nBU_:\nBO_ 2364540158 A: 8 X\nBO_ 2364540160 B: 8 X\n";
+        let mut db = Database::parse(text, "c.dbc").unwrap();
+        assert!(db.warnings().is_empty());
+        // 0x0CF004FE and 0x0CF00500 are equal under 0x00FF0000 (both 0xF0 there).
+        db.set_id_mask(0x00FF0000);
+        assert_eq!(db.warnings().len(), 1, "{:?}", db.warnings());
+        db.set_id_mask(0x00FF0000);
+        assert_eq!(db.warnings().len(), 1, "{:?}", db.warnings());
+        db.set_id_mask(u32::MAX);
+        assert!(db.warnings().is_empty());
+    }
+
+    #[test]
     fn signal_lookup_errors_are_helpful() {
         let db = db();
         let e = db.signal("Intel.Nope").unwrap_err().to_string();
@@ -619,6 +639,7 @@ BO_ 2364540158 EEC1: 8 Vector__XXX
         assert_eq!(db.message_for(&f), None);
         db.set_id_mask(0x00FFFF00);
         assert_eq!(db.message_for(&f), Some(0));
+        assert!(db.warnings().is_empty(), "{:?}", db.warnings());
         assert_eq!(db.decode(db.signal("Rpm").unwrap(), &f), Some(1000.0));
     }
 
