@@ -1,7 +1,7 @@
 //! The stages after the source, shared by `estimate` (files) and `monitor` (live):
 //! records → [`Decoder`] → [`Measurement`]s → [`Estimator`] → [`TrackSink`]s.
 
-use crate::dbc::units::{self, Conversion, Quantity};
+use crate::dbc::units::{Conversion, Quantity};
 use crate::dbc::{Database, SignalHandle};
 use crate::ekf::{Estimate, Estimator, MeasKind, Measurement};
 use crate::error::{Error, Result};
@@ -23,7 +23,8 @@ pub struct SignalSpec {
     /// Unit overrides, used instead of the DBC's unit string.
     pub wheel_speed_unit: Option<String>,
     pub brake_unit: Option<String>,
-    pub vehicle_speed_unit: Option<String>,
+    pub torque_unit: Option<String>,
+    pub speed_unit: Option<String>,
     pub accel_unit: Option<String>,
 }
 
@@ -54,18 +55,10 @@ impl Decoder {
                         q: Quantity,
                         kind: MeasKind,
                         unit_override: Option<&String>,
-                        flag: &str,
                         gain: f64|
          -> Result<()> {
             let handle = db.signal(name)?;
-            let unit = unit_override
-                .map(String::as_str)
-                .unwrap_or_else(|| db.unit(handle));
-            let c = units::to_si(unit, q, wheel_radius).map_err(|e| {
-                Error::input(format!(
-                    "signal {name}: {e} (override the unit with {flag})"
-                ))
-            })?;
+            let c = db.si_conversion(handle, q, wheel_radius, unit_override.map(String::as_str))?;
             let conv = Conversion {
                 factor: c.factor * gain,
                 offset: c.offset * gain,
@@ -81,7 +74,6 @@ impl Decoder {
             Quantity::WheelSpeed,
             MeasKind::WheelSpeed,
             spec.wheel_speed_unit.as_ref(),
-            "--wheel-speed-unit",
             1.0,
         )?;
         match (&spec.brake_pressure, &spec.brake_torque) {
@@ -95,15 +87,13 @@ impl Decoder {
                 Quantity::Pressure,
                 MeasKind::BrakeTorque,
                 spec.brake_unit.as_ref(),
-                "--brake-unit",
                 brake_gain,
             )?,
             (None, Some(t)) => bind(
                 t,
                 Quantity::Torque,
                 MeasKind::BrakeTorque,
-                spec.brake_unit.as_ref(),
-                "--brake-unit",
+                spec.torque_unit.as_ref(),
                 1.0,
             )?,
             (None, None) => {
@@ -117,8 +107,7 @@ impl Decoder {
                 s,
                 Quantity::Speed,
                 MeasKind::VehicleSpeed,
-                spec.vehicle_speed_unit.as_ref(),
-                "--vehicle-speed-unit",
+                spec.speed_unit.as_ref(),
                 1.0,
             )?;
         }
@@ -128,7 +117,6 @@ impl Decoder {
                 Quantity::Accel,
                 MeasKind::Accel,
                 spec.accel_unit.as_ref(),
-                "--accel-unit",
                 1.0,
             )?;
         }

@@ -1,6 +1,6 @@
 //! `canekf estimate LOG`: read a log, decode it with a DBC, run the estimator, write the track.
 
-use crate::dbc::Database;
+use crate::dbc::{Database, DbcArgs};
 use crate::ekf::Estimator;
 use crate::error::{Error, Result};
 use crate::logfmt::{Input, InputArgs, ReadStats};
@@ -35,9 +35,8 @@ pub struct Args {
     pub log: String,
     #[command(flatten)]
     pub input: InputArgs,
-    /// DBC file (default: the bundled dbc/canekf.dbc).
-    #[arg(long)]
-    pub dbc: Option<PathBuf>,
+    #[command(flatten)]
+    pub dbc: DbcArgs,
     /// Vehicle file (TOML) with the wheel radius, inertia, brake gain and mass prior.
     #[arg(long)]
     pub vehicle: Option<PathBuf>,
@@ -63,12 +62,15 @@ pub struct Args {
     /// Unit of the wheel-speed signal, overriding the DBC (rad/s, rpm, km/h, m/s, mph).
     #[arg(long)]
     pub wheel_speed_unit: Option<String>,
-    /// Unit of the brake signal, overriding the DBC (bar, kPa, MPa, psi, Pa; N.m).
+    /// Unit of the brake-pressure signal, overriding the DBC (bar, kPa, MPa, psi, Pa).
     #[arg(long)]
     pub brake_unit: Option<String>,
-    /// Unit of the vehicle-speed signal, overriding the DBC.
+    /// Unit of the brake-torque signal, overriding the DBC (N.m, Nm, kN.m).
     #[arg(long)]
-    pub vehicle_speed_unit: Option<String>,
+    pub torque_unit: Option<String>,
+    /// Unit of the vehicle-speed signal, overriding the DBC (m/s, km/h, mph).
+    #[arg(long)]
+    pub speed_unit: Option<String>,
     /// Unit of the acceleration signal, overriding the DBC (m/s^2, g).
     #[arg(long)]
     pub accel_unit: Option<String>,
@@ -98,7 +100,8 @@ impl Args {
             accel: self.accel.clone(),
             wheel_speed_unit: self.wheel_speed_unit.clone(),
             brake_unit: self.brake_unit.clone(),
-            vehicle_speed_unit: self.vehicle_speed_unit.clone(),
+            torque_unit: self.torque_unit.clone(),
+            speed_unit: self.speed_unit.clone(),
             accel_unit: self.accel_unit.clone(),
         }
     }
@@ -117,10 +120,7 @@ impl Args {
 
     /// The database: `--dbc` or the bundled one.
     pub fn database(&self) -> Result<Database> {
-        match &self.dbc {
-            Some(p) => Database::load(p),
-            None => Ok(Database::bundled()),
-        }
+        self.dbc.load()
     }
 }
 
