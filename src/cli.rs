@@ -25,12 +25,12 @@ pub enum Command {
     Simulate(commands::simulate::Args),
     /// Decode a CAN log with a DBC and estimate slip, friction, speed and mass.
     Estimate(commands::estimate::Args),
+    /// Decode a CAN log with a DBC and write chosen signals as CSV on the log's time axis.
+    Decode(commands::decode::Args),
     /// Convert a log between candump and Vector ASC.
     Convert(commands::convert::Args),
     /// Show what is in a log: format, buses, time span, frames per id, rejected lines.
     Info(commands::info::Args),
-    /// Decode a CAN log with a DBC and write chosen signals as CSV on the log's time axis.
-    Decode(commands::decode::Args),
 }
 
 #[cfg(test)]

@@ -14,8 +14,8 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Simulate(a) => simulate::run(&a),
         Command::Estimate(a) => estimate::run(&a),
+        Command::Decode(a) => decode::run(&a),
         Command::Convert(a) => convert::run(&a),
         Command::Info(a) => info::run(&a),
-        Command::Decode(a) => decode::run(&a),
     }
 }
