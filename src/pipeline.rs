@@ -23,8 +23,7 @@ pub struct SignalSpec {
     /// Unit overrides, used instead of the DBC's unit string.
     pub wheel_speed_unit: Option<String>,
     pub brake_unit: Option<String>,
-    pub torque_unit: Option<String>,
-    pub speed_unit: Option<String>,
+    pub vehicle_speed_unit: Option<String>,
     pub accel_unit: Option<String>,
 }
 
@@ -93,7 +92,7 @@ impl Decoder {
                 t,
                 Quantity::Torque,
                 MeasKind::BrakeTorque,
-                spec.torque_unit.as_ref(),
+                spec.brake_unit.as_ref(),
                 1.0,
             )?,
             (None, None) => {
@@ -107,7 +106,7 @@ impl Decoder {
                 s,
                 Quantity::Speed,
                 MeasKind::VehicleSpeed,
-                spec.speed_unit.as_ref(),
+                spec.vehicle_speed_unit.as_ref(),
                 1.0,
             )?;
         }

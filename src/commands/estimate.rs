@@ -62,15 +62,13 @@ pub struct Args {
     /// Unit of the wheel-speed signal, overriding the DBC (rad/s, rpm, km/h, m/s, mph).
     #[arg(long)]
     pub wheel_speed_unit: Option<String>,
-    /// Unit of the brake-pressure signal, overriding the DBC (bar, kPa, MPa, psi, Pa).
+    /// Unit of the brake signal, overriding the DBC (pressure: bar, kPa, MPa, psi, Pa;
+    /// torque: N.m, Nm, kNm).
     #[arg(long)]
     pub brake_unit: Option<String>,
-    /// Unit of the brake-torque signal, overriding the DBC (N.m, Nm, kN.m).
-    #[arg(long)]
-    pub torque_unit: Option<String>,
     /// Unit of the vehicle-speed signal, overriding the DBC (m/s, km/h, mph).
     #[arg(long)]
-    pub speed_unit: Option<String>,
+    pub vehicle_speed_unit: Option<String>,
     /// Unit of the acceleration signal, overriding the DBC (m/s^2, g).
     #[arg(long)]
     pub accel_unit: Option<String>,
@@ -100,8 +98,7 @@ impl Args {
             accel: self.accel.clone(),
             wheel_speed_unit: self.wheel_speed_unit.clone(),
             brake_unit: self.brake_unit.clone(),
-            torque_unit: self.torque_unit.clone(),
-            speed_unit: self.speed_unit.clone(),
+            vehicle_speed_unit: self.vehicle_speed_unit.clone(),
             accel_unit: self.accel_unit.clone(),
         }
     }
