@@ -31,6 +31,8 @@ pub enum Command {
     Convert(commands::convert::Args),
     /// Show what is in a log: format, buses, time span, frames per id, rejected lines.
     Info(commands::info::Args),
+    /// Monte Carlo validation of the estimator against the simulator.
+    Validate(commands::validate::Args),
 }
 
 #[cfg(test)]

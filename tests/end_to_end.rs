@@ -5,9 +5,15 @@ mod common;
 use common::{canekf, col, python, read_csv, run_ok};
 use std::path::Path;
 
-/// Simulate `surface` (true mass 350 kg) and estimate it with the initial mass guess `guess`.
-/// Returns (final mass estimate, final mass sd, true mass).
-fn simulate_and_estimate(dir: &Path, surface: &str, guess: f64) -> (f64, f64, f64) {
+/// Simulate `surface` (true mass 350 kg) and estimate it with the initial mass guess `guess`,
+/// with the paper filter told the road (`known_road`) or the bank finding it.
+/// Returns (final mass estimate, final mass sd, true mass, the track's last surface column).
+fn simulate_and_estimate(
+    dir: &Path,
+    surface: &str,
+    guess: f64,
+    known_road: bool,
+) -> (f64, f64, f64, String) {
     let log = dir.join(format!("{surface}.log"));
     let truth = dir.join(format!("{surface}-truth.csv"));
     let track = dir.join(format!("{surface}-track.csv"));
@@ -20,15 +26,12 @@ fn simulate_and_estimate(dir: &Path, surface: &str, guess: f64) -> (f64, f64, f6
     );
     let car = dir.join("car.toml");
     std::fs::write(&car, format!("mass_kg = {guess:?}\n")).unwrap();
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(&log)
-            .args(["--surface", surface, "--vehicle"])
-            .arg(&car)
-            .arg("-o")
-            .arg(&track),
-    );
+    let mut cmd = canekf();
+    cmd.arg("estimate").arg(&log);
+    if known_road {
+        cmd.args(["--filter", "paper", "--surface", surface]);
+    }
+    run_ok(cmd.arg("--vehicle").arg(&car).arg("-o").arg(&track));
     let (h, rows) = read_csv(&track);
     let (th, trows) = read_csv(&truth);
     assert_eq!(
@@ -40,13 +43,27 @@ fn simulate_and_estimate(dir: &Path, surface: &str, guess: f64) -> (f64, f64, f6
     let true_mass = trows.last().unwrap()[col(&th, "mass")];
     // Track and truth share the time base.
     assert_eq!(last[col(&h, "t")], trows.last().unwrap()[col(&th, "t")]);
-    (last[col(&h, "mass")], last[col(&h, "mass_sd")], true_mass)
+    let text = std::fs::read_to_string(&track).unwrap();
+    let surface_col = text
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .nth(col(&h, "surface"))
+        .unwrap()
+        .to_string();
+    (
+        last[col(&h, "mass")],
+        last[col(&h, "mass_sd")],
+        true_mass,
+        surface_col,
+    )
 }
 
 #[test]
 fn dry_asphalt_mass_within_2_percent_from_30_percent_off() {
     let dir = tempfile::tempdir().unwrap();
-    let (m, sd, truth) = simulate_and_estimate(dir.path(), "dry-asphalt", 350.0 * 1.3);
+    let (m, sd, truth, _) = simulate_and_estimate(dir.path(), "dry-asphalt", 350.0 * 1.3, true);
     let err = (m - truth) / truth;
     eprintln!(
         "dry-asphalt: mass {m:.2} ± {sd:.2} kg, truth {truth}, error {:+.3}%",
@@ -56,17 +73,26 @@ fn dry_asphalt_mass_within_2_percent_from_30_percent_off() {
 }
 
 #[test]
-fn every_surface_mass_estimate_from_30_percent_low() {
+fn every_surface_mass_estimate_from_30_percent_off() {
     let dir = tempfile::tempdir().unwrap();
     for s in ["dry-asphalt", "wet-asphalt", "cobblestone", "snow"] {
-        let (m, sd, truth) = simulate_and_estimate(dir.path(), s, 350.0 * 0.7);
-        let err = (m - truth) / truth;
-        eprintln!(
-            "{s}: mass {m:.2} ± {sd:.2} kg, truth {truth}, error {:+.3}%",
-            err * 100.0
-        );
-        assert!(m.is_finite() && sd.is_finite() && sd > 0.0);
-        assert!(err.abs() < 0.05, "{s}: mass {m} vs {truth}");
+        for (guess, known) in [(0.7, true), (1.3, true), (0.7, false), (1.3, false)] {
+            let (m, sd, truth, road) = simulate_and_estimate(dir.path(), s, 350.0 * guess, known);
+            let err = (m - truth) / truth;
+            let filter = if known {
+                "paper, road given"
+            } else {
+                "bank, road unknown"
+            };
+            eprintln!(
+                "{s} ({filter}, guess {:+.0}%): mass {m:.2} ± {sd:.2} kg, truth {truth}, error {:+.3}%, road {road}",
+                (guess - 1.0) * 100.0,
+                err * 100.0
+            );
+            assert!(m.is_finite() && sd.is_finite() && sd > 0.0);
+            assert!(err.abs() < 0.02, "{s} ({filter}): mass {m} vs {truth}");
+            assert_eq!(road, s, "{filter}: road class");
+        }
     }
 }
 

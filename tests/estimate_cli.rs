@@ -67,7 +67,7 @@ fn brake_torque_signal_gives_the_same_mass_as_pressure() {
         canekf()
             .arg("estimate")
             .arg(sample("wet-asphalt.log"))
-            .args(["--surface", "wet-asphalt", "-o"])
+            .args(["--filter", "paper", "--surface", "wet-asphalt", "-o"])
             .arg(&p),
     );
     run_ok(
@@ -75,6 +75,8 @@ fn brake_torque_signal_gives_the_same_mass_as_pressure() {
             .arg("estimate")
             .arg(sample("wet-asphalt.log"))
             .args([
+                "--filter",
+                "paper",
                 "--surface",
                 "wet-asphalt",
                 "--brake-torque",
@@ -189,4 +191,55 @@ fn rpm_unit_override_scales_wheel_speed() {
         (ratio - std::f64::consts::PI / 30.0).abs() < 1e-3,
         "{ratio}"
     );
+}
+
+#[test]
+fn summary_json_and_filter_choices() {
+    let dir = tempfile::tempdir().unwrap();
+    let js = dir.path().join("s.json");
+    let track = dir.path().join("t.csv");
+    run_ok(
+        canekf()
+            .arg("estimate")
+            .arg(sample("cobblestone.log"))
+            .arg("--summary")
+            .arg(&js)
+            .arg("-o")
+            .arg(&track),
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
+    let (h, rows) = read_csv(&track);
+    let last = rows.last().unwrap();
+    assert_eq!(v["filter"], "bank");
+    assert_eq!(v["surface"], "cobblestone");
+    assert_eq!(v["mass"].as_f64().unwrap(), last[col(&h, "mass")]);
+    assert_eq!(v["track_rows"].as_u64().unwrap() as usize, rows.len());
+    assert_eq!(v["frames_read"].as_u64().unwrap(), 616);
+    let p: f64 = ["dry-asphalt", "wet-asphalt", "cobblestone", "snow"]
+        .iter()
+        .map(|k| v["p_surface"][k].as_f64().unwrap())
+        .sum();
+    assert!((p - 1.0).abs() < 1e-9, "{p}");
+    let ev = v["events"].as_array().unwrap();
+    assert_eq!(ev.len(), 1, "one braking event: {ev:?}");
+    // The event starts at brake onset (0.2 s + actuator delay) and covers the stop.
+    let (start, end) = (
+        ev[0]["start"].as_f64().unwrap(),
+        ev[0]["end"].as_f64().unwrap(),
+    );
+    assert!((0.2..0.3).contains(&start), "{start}");
+    assert!(end > 3.0, "{end}");
+
+    // Road given with the bank, or missing with the paper filter: input errors.
+    for args in [vec!["--surface", "snow"], vec!["--filter", "paper"]] {
+        let out = canekf()
+            .arg("estimate")
+            .arg(sample("cobblestone.log"))
+            .args(&args)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(String::from_utf8_lossy(&out.stderr).contains("--surface"));
+    }
 }

@@ -1,7 +1,10 @@
 //! `canekf estimate LOG`: read a log, decode it with a DBC, run the estimator, write the track.
 
+use crate::commands::validate::FilterKind;
 use crate::dbc::{Database, DbcArgs};
-use crate::ekf::Estimator;
+use crate::ekf::bank::{BankConfig, BankFilter};
+use crate::ekf::paper::{PaperConfig, PaperFilter};
+use crate::ekf::{BrakeEvent, Estimator, Summary};
 use crate::error::{Error, Result};
 use crate::logfmt::{Input, InputArgs, ReadStats};
 use crate::pipeline::{Decoder, Pipeline, SignalSpec, Stats};
@@ -72,9 +75,20 @@ pub struct Args {
     /// Unit of the acceleration signal, overriding the DBC (m/s^2, g).
     #[arg(long)]
     pub accel_unit: Option<String>,
-    /// Road surface the filter assumes.
-    #[arg(long, value_enum, default_value = "dry-asphalt")]
-    pub surface: Surface,
+    /// Estimator: the multiple-model bank finds the road class itself; the paper's 5-state
+    /// filter (corrected) must be told the road with --surface.
+    #[arg(long, value_enum, default_value = "bank")]
+    pub filter: FilterKind,
+    /// Road surface the paper filter assumes (only with --filter paper).
+    #[arg(long, value_enum)]
+    pub surface: Option<Surface>,
+    /// Let the road class change within a stop (interacting multiple model; bank only).
+    #[arg(long)]
+    pub surface_changes: bool,
+    /// Write a JSON summary: final mass ± σ, road class, braking events, NIS statistics,
+    /// frame counts, wall time.
+    #[arg(long, value_name = "FILE.json")]
+    pub summary: Option<PathBuf>,
     /// Output track CSV (`-` = standard output).
     #[arg(short, long, default_value = "-")]
     pub output: String,
@@ -122,12 +136,34 @@ impl Args {
 }
 
 /// Build the estimator the arguments ask for.
-pub fn make_estimator(vehicle: &Vehicle, surface: Surface) -> Result<Box<dyn Estimator>> {
-    Ok(Box::new(crate::ekf::paper::PaperFilter::new(
-        vehicle,
-        surface,
-        &crate::ekf::paper::PaperConfig::default(),
-    )))
+pub fn make_estimator(a: &Args, vehicle: &Vehicle) -> Result<Box<dyn Estimator>> {
+    match (a.filter, a.surface) {
+        (FilterKind::Paper, Some(surface)) => {
+            if a.surface_changes {
+                return Err(Error::input(
+                    "--surface-changes needs the bank filter (--filter bank)",
+                ));
+            }
+            Ok(Box::new(PaperFilter::new(
+                vehicle,
+                surface,
+                &PaperConfig::default(),
+            )))
+        }
+        (FilterKind::Paper, None) => Err(Error::input(
+            "--filter paper needs the road: --surface dry-asphalt|wet-asphalt|cobblestone|snow",
+        )),
+        (FilterKind::Bank, Some(_)) => Err(Error::input(
+            "--surface is for --filter paper; the bank filter finds the road class itself",
+        )),
+        (FilterKind::Bank, None) => Ok(Box::new(BankFilter::new(
+            vehicle,
+            &BankConfig {
+                imm: a.surface_changes,
+                ..BankConfig::default()
+            },
+        ))),
+    }
 }
 
 pub fn run(a: &Args) -> Result<()> {
@@ -138,10 +174,19 @@ pub fn run(a: &Args) -> Result<()> {
         vehicle.brake_gain_nm_per_bar,
         vehicle.wheel_radius_m,
     )?;
-    let estimator = make_estimator(&vehicle, a.surface)?;
+    let started = std::time::Instant::now();
+    let estimator = make_estimator(a, &vehicle)?;
     let mut input = Input::open(&a.log, &a.input)?.with_progress(!a.quiet);
     let mut pipe = Pipeline::new(decoder, estimator);
     pipe.sinks.push(Box::new(CsvTrack::create(&a.output)?));
+    // Create the summary file now, so that a bad path fails before the run.
+    let summary_file = match &a.summary {
+        Some(p) => Some(
+            std::fs::File::create(p)
+                .map_err(|e| Error::io(format!("creating {}", p.display()), e))?,
+        ),
+        None => None,
+    };
 
     let result = (|| -> Result<()> {
         while let Some(rec) = input.next_record()? {
@@ -160,24 +205,111 @@ pub fn run(a: &Args) -> Result<()> {
             a.log, read.frames
         )));
     }
+    let fs = pipe.estimator.summary();
+    if let (Some(f), Some(p)) = (summary_file, &a.summary) {
+        let json = summary_json(a, &read, &pipe.stats, &fs, started.elapsed().as_secs_f64());
+        serde_json::to_writer_pretty(std::io::BufWriter::new(f), &json)
+            .map_err(|e| Error::other(format!("writing {}: {e}", p.display())))?;
+    }
     if !a.quiet {
-        print_summary(a, &read, &pipe.stats, pipe.last.as_ref());
+        print_summary(a, &read, &pipe.stats, &fs, pipe.last.as_ref());
     }
     Ok(())
 }
 
-fn print_summary(a: &Args, r: &ReadStats, s: &Stats, last: Option<&crate::ekf::Estimate>) {
-    eprintln!("canekf estimate: {} (surface {})", a.log, a.surface);
+fn event_json(e: &BrakeEvent) -> serde_json::Value {
+    serde_json::json!({
+        "start": e.start,
+        "end": e.end,
+        "v_start": e.v_start,
+        "v_end": e.v_end,
+        "surface": e.surface.name(),
+        "p_surface": e.p_surface,
+        "peak_mu": e.peak_mu,
+        "mass": e.mass,
+        "mass_sd": e.mass_sd,
+        "health": if e.healthy { "ok" } else { "not-converged" },
+    })
+}
+
+/// The `--summary` JSON document.
+fn summary_json(a: &Args, r: &ReadStats, s: &Stats, f: &Summary, wall_s: f64) -> serde_json::Value {
+    let p: serde_json::Map<String, serde_json::Value> = Surface::ALL
+        .iter()
+        .zip(f.p_surface)
+        .map(|(k, v)| (k.name().to_string(), serde_json::json!(v)))
+        .collect();
+    serde_json::json!({
+        "log": a.log,
+        "filter": match a.filter { FilterKind::Bank => "bank", FilterKind::Paper => "paper" },
+        "mass": f.mass,
+        "mass_sd": f.mass_sd,
+        "surface": f.surface.map(|x| x.name()),
+        "p_surface": p,
+        "health": if f.healthy { "ok" } else { "not-converged" },
+        "unhealthy_fraction": f.unhealthy_fraction,
+        "nis_mean": f.nis_mean,
+        "wheel_updates": f.wheel_updates,
+        "measurements_rejected": f.rejected,
+        "events": f.events.iter().map(event_json).collect::<Vec<_>>(),
+        "frames_read": r.frames,
+        "frames_decoded": s.frames_decoded,
+        "lines_rejected": r.rejected,
+        "track_rows": s.rows,
+        "wall_time_s": wall_s,
+    })
+}
+
+fn print_summary(
+    a: &Args,
+    r: &ReadStats,
+    s: &Stats,
+    f: &Summary,
+    last: Option<&crate::ekf::Estimate>,
+) {
+    eprintln!(
+        "canekf estimate: {} ({} filter)",
+        a.log,
+        pipe_filter_name(a)
+    );
     if let Some(e) = last {
-        eprintln!("  final mass      {:.1} ± {:.1} kg (1σ)", e.mass, e.mass_sd);
+        eprintln!("  final mass      {:.1} ± {:.1} kg (1σ)", f.mass, f.mass_sd);
+        if let Some(k) = f.surface {
+            let i = Surface::ALL.iter().position(|x| *x == k).unwrap_or(0);
+            eprintln!("  road class      {k} (p = {:.3})", f.p_surface[i]);
+        }
         eprintln!(
-            "  final state     t {:.3} s, v {:.2} m/s, slip {:.3}, mu {:.3}{}",
-            e.t,
-            e.v,
-            e.slip,
-            e.mu,
-            if e.healthy { "" } else { "  (NOT CONVERGED)" }
+            "  final state     t {:.3} s, v {:.2} m/s, slip {:.3}, mu {:.3}",
+            e.t, e.v, e.slip, e.mu
         );
+        eprintln!(
+            "  health          {} (NIS mean {:.2}, {:.1}% of updates flagged)",
+            if f.healthy { "ok" } else { "NOT CONVERGED" },
+            f.nis_mean,
+            100.0 * f.unhealthy_fraction
+        );
+    }
+    if !f.events.is_empty() {
+        eprintln!("  braking events:");
+        eprintln!(
+            "    {:>9} {:>9} {:>13}  {:<12} {:>6} {:>7} {:>16}",
+            "start s", "end s", "v m/s", "road", "p", "peak μ", "mass kg"
+        );
+        for e in &f.events {
+            eprintln!(
+                "    {:>9.3} {:>9.3} {:>6.2}→{:<6.2}  {:<12} {:>6.3} {:>7.3} {:>8.1} ± {:<5.1}{}",
+                e.start,
+                e.end,
+                e.v_start,
+                e.v_end,
+                e.surface.name(),
+                e.p_surface,
+                e.peak_mu,
+                e.mass,
+                e.mass_sd,
+                if e.healthy { "" } else { " not converged" }
+            );
+        }
     }
     eprintln!(
         "  frames read     {}\n  frames decoded  {}\n  lines rejected  {}\n  track rows      {}",
@@ -188,5 +320,14 @@ fn print_summary(a: &Args, r: &ReadStats, s: &Stats, last: Option<&crate::ekf::E
             "  measurements dropped for running back in time: {}",
             s.out_of_order
         );
+    }
+}
+
+fn pipe_filter_name(a: &Args) -> String {
+    match (a.filter, a.surface) {
+        (FilterKind::Paper, Some(k)) => format!("paper, surface {k}"),
+        (FilterKind::Paper, None) => "paper".to_string(),
+        (FilterKind::Bank, _) if a.surface_changes => "bank, IMM".to_string(),
+        (FilterKind::Bank, _) => "bank".to_string(),
     }
 }

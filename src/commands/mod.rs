@@ -5,6 +5,7 @@ pub mod decode;
 pub mod estimate;
 pub mod info;
 pub mod simulate;
+pub mod validate;
 
 use crate::cli::{Cli, Command};
 use crate::error::Result;
@@ -17,5 +18,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Decode(a) => decode::run(&a),
         Command::Convert(a) => convert::run(&a),
         Command::Info(a) => info::run(&a),
+        Command::Validate(a) => validate::run(&a),
     }
 }
