@@ -12,6 +12,18 @@ fn sample(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// `canekf estimate LOG ARGS… -o OUT`, which must succeed.
+fn estimate(log: &Path, args: &[&str], out: &Path) {
+    run_ok(
+        canekf()
+            .arg("estimate")
+            .arg(log)
+            .args(args)
+            .arg("-o")
+            .arg(out),
+    );
+}
+
 fn final_mass(track: &Path) -> f64 {
     let (h, rows) = read_csv(track);
     rows.last().unwrap()[col(&h, "mass")]
@@ -23,20 +35,8 @@ fn candump_asc_and_stdin_give_the_same_track() {
     let a = dir.path().join("a.csv");
     let b = dir.path().join("b.csv");
     let c = dir.path().join("c.csv");
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("dry-asphalt.log"))
-            .arg("-o")
-            .arg(&a),
-    );
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("dry-asphalt.asc"))
-            .arg("-o")
-            .arg(&b),
-    );
+    estimate(&sample("dry-asphalt.log"), &[], &a);
+    estimate(&sample("dry-asphalt.asc"), &[], &b);
     let mut child = canekf()
         .args(["estimate", "-", "-o"])
         .arg(&c)
@@ -63,27 +63,22 @@ fn brake_torque_signal_gives_the_same_mass_as_pressure() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("p.csv");
     let t = dir.path().join("t.csv");
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("wet-asphalt.log"))
-            .args(["--filter", "paper", "--surface", "wet-asphalt", "-o"])
-            .arg(&p),
+    estimate(
+        &sample("wet-asphalt.log"),
+        &["--filter", "paper", "--surface", "wet-asphalt"],
+        &p,
     );
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("wet-asphalt.log"))
-            .args([
-                "--filter",
-                "paper",
-                "--surface",
-                "wet-asphalt",
-                "--brake-torque",
-                "Brake.BrakeTorque",
-                "-o",
-            ])
-            .arg(&t),
+    estimate(
+        &sample("wet-asphalt.log"),
+        &[
+            "--filter",
+            "paper",
+            "--surface",
+            "wet-asphalt",
+            "--brake-torque",
+            "Brake.BrakeTorque",
+        ],
+        &t,
     );
     let (mp, mt) = (final_mass(&p), final_mass(&t));
     // Torque = 10 N·m/bar × pressure, quantised at 0.1 N·m instead of 0.01 bar: the same signal.
@@ -114,13 +109,7 @@ fn malformed_lines_are_reported_and_skipped_or_fatal_with_strict() {
     assert!(err.contains(&format!("{name}:102:")), "{err}");
     assert!(err.contains("lines rejected  1"), "{err}");
     let good = dir.path().join("good.csv");
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("dry-asphalt.log"))
-            .arg("-o")
-            .arg(&good),
-    );
+    estimate(&sample("dry-asphalt.log"), &[], &good);
     assert_eq!(
         std::fs::read(&track).unwrap(),
         std::fs::read(&good).unwrap()
@@ -168,19 +157,11 @@ fn rpm_unit_override_scales_wheel_speed() {
     let dir = tempfile::tempdir().unwrap();
     let a = dir.path().join("a.csv");
     let b = dir.path().join("b.csv");
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("dry-asphalt.log"))
-            .arg("-o")
-            .arg(&a),
-    );
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("dry-asphalt.log"))
-            .args(["--wheel-speed-unit", "rpm", "-o"])
-            .arg(&b),
+    estimate(&sample("dry-asphalt.log"), &[], &a);
+    estimate(
+        &sample("dry-asphalt.log"),
+        &["--wheel-speed-unit", "rpm"],
+        &b,
     );
     let (h, ra) = read_csv(&a);
     let (_, rb) = read_csv(&b);
@@ -198,15 +179,8 @@ fn summary_json_and_filter_choices() {
     let dir = tempfile::tempdir().unwrap();
     let js = dir.path().join("s.json");
     let track = dir.path().join("t.csv");
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("cobblestone.log"))
-            .arg("--summary")
-            .arg(&js)
-            .arg("-o")
-            .arg(&track),
-    );
+    let js_arg = js.to_str().unwrap();
+    estimate(&sample("cobblestone.log"), &["--summary", js_arg], &track);
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
     let (h, rows) = read_csv(&track);
