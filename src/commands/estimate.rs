@@ -1,9 +1,333 @@
-//! `canekf estimate`. PLACEHOLDER.
-use crate::error::Result;
+//! `canekf estimate LOG`: read a log, decode it with a DBC, run the estimator, write the track.
+
+use crate::commands::validate::FilterKind;
+use crate::dbc::{Database, DbcArgs};
+use crate::ekf::bank::{BankConfig, BankFilter};
+use crate::ekf::paper::{PaperConfig, PaperFilter};
+use crate::ekf::{BrakeEvent, Estimator, Summary};
+use crate::error::{Error, Result};
+use crate::logfmt::{Input, InputArgs, ReadStats};
+use crate::pipeline::{Decoder, Pipeline, SignalSpec, Stats};
+use crate::surface::Surface;
+use crate::track::csv::CsvTrack;
+use crate::vehicle::Vehicle;
+use std::path::PathBuf;
+
+fn after_help() -> String {
+    format!(
+        "Examples:
+  canekf estimate sample_logs/dry-asphalt.log -o track.csv
+  canekf estimate run.asc --dbc car.dbc --wheel-speed WHEEL_SPEEDS.WHEEL_SPEED_FL \\
+      --brake-torque BRAKE.TORQUE_FL --vehicle car.toml --surface wet-asphalt
+
+Without --dbc the bundled DBC (dbc/canekf.dbc) and its signal names are used.
+Output columns: t,omega,v,slip,mu,mass,omega_sd,v_sd,slip_sd,mu_sd,mass_sd,surface,
+p_dry_asphalt,p_wet_asphalt,p_cobblestone,p_snow,nis,health (SI units; one row per
+wheel-speed measurement).
+
+Vehicle file (TOML, SI keys; every key optional). The compiled-in defaults:
+{}",
+        Vehicle::defaults_toml()
+    )
+}
 
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+#[command(after_help = after_help())]
+pub struct Args {
+    /// CAN log: candump (.log) or Vector ASC (.asc); `-` reads standard input.
+    pub log: String,
+    #[command(flatten)]
+    pub input: InputArgs,
+    #[command(flatten)]
+    pub dbc: DbcArgs,
+    /// Vehicle file (TOML) with the wheel radius, inertia, brake gain and mass prior.
+    #[arg(long)]
+    pub vehicle: Option<PathBuf>,
+    /// Initial mass guess in kg (overrides mass_kg of the vehicle file).
+    #[arg(long)]
+    pub mass: Option<f64>,
+    /// Wheel-speed signal of the braked wheel, MSG.SIG.
+    #[arg(long, default_value = "WheelSpeeds.WheelSpeed_FL")]
+    pub wheel_speed: String,
+    /// Brake-pressure signal, MSG.SIG (times brake_gain_nm_per_bar gives the torque)
+    /// [default: Brake.BrakePressure when no --brake-torque is given].
+    #[arg(long, conflicts_with = "brake_torque")]
+    pub brake_pressure: Option<String>,
+    /// Brake-torque signal, MSG.SIG.
+    #[arg(long)]
+    pub brake_torque: Option<String>,
+    /// Reference vehicle-speed signal, MSG.SIG (optional measurement).
+    #[arg(long)]
+    pub vehicle_speed: Option<String>,
+    /// Longitudinal-acceleration signal, MSG.SIG (optional measurement).
+    #[arg(long)]
+    pub accel: Option<String>,
+    /// Unit of the wheel-speed signal, overriding the DBC (rad/s, rpm, km/h, m/s, mph).
+    #[arg(long)]
+    pub wheel_speed_unit: Option<String>,
+    /// Unit of the brake signal, overriding the DBC (pressure: bar, kPa, MPa, psi, Pa;
+    /// torque: N.m, Nm, kNm).
+    #[arg(long)]
+    pub brake_unit: Option<String>,
+    /// Unit of the vehicle-speed signal, overriding the DBC (m/s, km/h, mph).
+    #[arg(long)]
+    pub vehicle_speed_unit: Option<String>,
+    /// Unit of the acceleration signal, overriding the DBC (m/s^2, g).
+    #[arg(long)]
+    pub accel_unit: Option<String>,
+    /// Estimator: the multiple-model bank finds the road class itself; the paper's 5-state
+    /// filter (corrected) must be told the road with --surface.
+    #[arg(long, value_enum, default_value = "bank")]
+    pub filter: FilterKind,
+    /// Road surface the paper filter assumes (only with --filter paper).
+    #[arg(long, value_enum)]
+    pub surface: Option<Surface>,
+    /// Let the road class change within a stop (interacting multiple model; bank only).
+    #[arg(long)]
+    pub surface_changes: bool,
+    /// Write a JSON summary: final mass ± σ, road class, braking events, NIS statistics,
+    /// frame counts, wall time.
+    #[arg(long, value_name = "FILE.json")]
+    pub summary: Option<PathBuf>,
+    /// Output track CSV (`-` = standard output).
+    #[arg(short, long, default_value = "-")]
+    pub output: String,
+    /// No progress bar and no summary.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
 
-pub fn run(_a: &Args) -> Result<()> {
+impl Args {
+    /// The signal bindings these arguments ask for.
+    pub fn signal_spec(&self) -> SignalSpec {
+        let brake_pressure = match (&self.brake_pressure, &self.brake_torque) {
+            (None, None) => Some("Brake.BrakePressure".to_string()),
+            (p, _) => p.clone(),
+        };
+        SignalSpec {
+            wheel_speed: self.wheel_speed.clone(),
+            brake_pressure,
+            brake_torque: self.brake_torque.clone(),
+            vehicle_speed: self.vehicle_speed.clone(),
+            accel: self.accel.clone(),
+            wheel_speed_unit: self.wheel_speed_unit.clone(),
+            brake_unit: self.brake_unit.clone(),
+            vehicle_speed_unit: self.vehicle_speed_unit.clone(),
+            accel_unit: self.accel_unit.clone(),
+        }
+    }
+
+    /// The vehicle file with the `--mass` override applied.
+    pub fn vehicle(&self) -> Result<Vehicle> {
+        let mut v = Vehicle::load(self.vehicle.as_deref())?;
+        if let Some(m) = self.mass {
+            if !(m.is_finite() && m > 0.0) {
+                return Err(Error::input(format!("--mass must be positive, got {m}")));
+            }
+            v.mass_kg = m;
+        }
+        Ok(v)
+    }
+
+    /// The database: `--dbc` or the bundled one.
+    pub fn database(&self) -> Result<Database> {
+        self.dbc.load()
+    }
+}
+
+/// Build the estimator the arguments ask for.
+pub fn make_estimator(a: &Args, vehicle: &Vehicle) -> Result<Box<dyn Estimator>> {
+    match (a.filter, a.surface) {
+        (FilterKind::Paper, Some(surface)) => {
+            if a.surface_changes {
+                return Err(Error::input(
+                    "--surface-changes needs the bank filter (--filter bank)",
+                ));
+            }
+            Ok(Box::new(PaperFilter::new(
+                vehicle,
+                surface,
+                &PaperConfig::default(),
+            )))
+        }
+        (FilterKind::Paper, None) => Err(Error::input(
+            "--filter paper needs the road: --surface dry-asphalt|wet-asphalt|cobblestone|snow",
+        )),
+        (FilterKind::Bank, Some(_)) => Err(Error::input(
+            "--surface is for --filter paper; the bank filter finds the road class itself",
+        )),
+        (FilterKind::Bank, None) => Ok(Box::new(BankFilter::new(
+            vehicle,
+            &BankConfig {
+                imm: a.surface_changes,
+                ..BankConfig::default()
+            },
+        ))),
+    }
+}
+
+pub fn run(a: &Args) -> Result<()> {
+    let vehicle = a.vehicle()?;
+    let decoder = Decoder::new(
+        a.database()?,
+        &a.signal_spec(),
+        vehicle.brake_gain_nm_per_bar,
+        vehicle.wheel_radius_m,
+    )?;
+    let started = std::time::Instant::now();
+    let estimator = make_estimator(a, &vehicle)?;
+    let mut input = Input::open(&a.log, &a.input)?.with_progress(!a.quiet);
+    let mut pipe = Pipeline::new(decoder, estimator);
+    pipe.sinks.push(Box::new(CsvTrack::create(&a.output)?));
+    // Create the summary file now, so that a bad path fails before the run.
+    let summary_file = match &a.summary {
+        Some(p) => Some(
+            std::fs::File::create(p)
+                .map_err(|e| Error::io(format!("creating {}", p.display()), e))?,
+        ),
+        None => None,
+    };
+
+    let result = (|| -> Result<()> {
+        while let Some(rec) = input.next_record()? {
+            pipe.record(&rec)?;
+        }
+        Ok(())
+    })();
+    // Whatever happened, keep what was written.
+    let fin = pipe.finish();
+    result?;
+    fin?;
+    let read = input.finish()?;
+    if pipe.stats.frames_decoded == 0 {
+        return Err(Error::input(format!(
+            "{}: no frame of the wheel-speed or brake messages found ({} frames read)",
+            a.log, read.frames
+        )));
+    }
+    let fs = pipe.estimator.summary();
+    if let (Some(f), Some(p)) = (summary_file, &a.summary) {
+        let json = summary_json(a, &read, &pipe.stats, &fs, started.elapsed().as_secs_f64());
+        serde_json::to_writer_pretty(std::io::BufWriter::new(f), &json)
+            .map_err(|e| Error::other(format!("writing {}: {e}", p.display())))?;
+    }
+    if !a.quiet {
+        print_summary(a, &read, &pipe.stats, &fs, pipe.last.as_ref());
+    }
     Ok(())
+}
+
+fn event_json(e: &BrakeEvent) -> serde_json::Value {
+    serde_json::json!({
+        "start": e.start,
+        "end": e.end,
+        "v_start": e.v_start,
+        "v_end": e.v_end,
+        "surface": e.surface.name(),
+        "p_surface": e.p_surface,
+        "peak_mu": e.peak_mu,
+        "mass": e.mass,
+        "mass_sd": e.mass_sd,
+        "health": if e.healthy { "ok" } else { "not-converged" },
+    })
+}
+
+/// The `--summary` JSON document.
+fn summary_json(a: &Args, r: &ReadStats, s: &Stats, f: &Summary, wall_s: f64) -> serde_json::Value {
+    let p: serde_json::Map<String, serde_json::Value> = Surface::ALL
+        .iter()
+        .zip(f.p_surface)
+        .map(|(k, v)| (k.name().to_string(), serde_json::json!(v)))
+        .collect();
+    serde_json::json!({
+        "log": a.log,
+        "filter": match a.filter { FilterKind::Bank => "bank", FilterKind::Paper => "paper" },
+        "mass": f.mass,
+        "mass_sd": f.mass_sd,
+        "surface": f.surface.map(|x| x.name()),
+        "p_surface": p,
+        "health": if f.healthy { "ok" } else { "not-converged" },
+        "unhealthy_fraction": f.unhealthy_fraction,
+        "nis_mean": f.nis_mean,
+        "wheel_updates": f.wheel_updates,
+        "measurements_rejected": f.rejected,
+        "events": f.events.iter().map(event_json).collect::<Vec<_>>(),
+        "frames_read": r.frames,
+        "frames_decoded": s.frames_decoded,
+        "lines_rejected": r.rejected,
+        "track_rows": s.rows,
+        "wall_time_s": wall_s,
+    })
+}
+
+fn print_summary(
+    a: &Args,
+    r: &ReadStats,
+    s: &Stats,
+    f: &Summary,
+    last: Option<&crate::ekf::Estimate>,
+) {
+    eprintln!(
+        "canekf estimate: {} ({} filter)",
+        a.log,
+        pipe_filter_name(a)
+    );
+    if let Some(e) = last {
+        eprintln!("  final mass      {:.1} ± {:.1} kg (1σ)", f.mass, f.mass_sd);
+        if let Some(k) = f.surface {
+            let i = Surface::ALL.iter().position(|x| *x == k).unwrap_or(0);
+            eprintln!("  road class      {k} (p = {:.3})", f.p_surface[i]);
+        }
+        eprintln!(
+            "  final state     t {:.3} s, v {:.2} m/s, slip {:.3}, mu {:.3}",
+            e.t, e.v, e.slip, e.mu
+        );
+        eprintln!(
+            "  health          {} (NIS mean {:.2}, {:.1}% of updates flagged)",
+            if f.healthy { "ok" } else { "NOT CONVERGED" },
+            f.nis_mean,
+            100.0 * f.unhealthy_fraction
+        );
+    }
+    if !f.events.is_empty() {
+        eprintln!("  braking events:");
+        eprintln!(
+            "    {:>9} {:>9} {:>13}  {:<12} {:>6} {:>7} {:>16}",
+            "start s", "end s", "v m/s", "road", "p", "peak μ", "mass kg"
+        );
+        for e in &f.events {
+            eprintln!(
+                "    {:>9.3} {:>9.3} {:>6.2}→{:<6.2}  {:<12} {:>6.3} {:>7.3} {:>8.1} ± {:<5.1}{}",
+                e.start,
+                e.end,
+                e.v_start,
+                e.v_end,
+                e.surface.name(),
+                e.p_surface,
+                e.peak_mu,
+                e.mass,
+                e.mass_sd,
+                if e.healthy { "" } else { " not converged" }
+            );
+        }
+    }
+    eprintln!(
+        "  frames read     {}\n  frames decoded  {}\n  lines rejected  {}\n  track rows      {}",
+        r.frames, s.frames_decoded, r.rejected, s.rows
+    );
+    if s.out_of_order > 0 {
+        eprintln!(
+            "  measurements dropped for running back in time: {}",
+            s.out_of_order
+        );
+    }
+}
+
+fn pipe_filter_name(a: &Args) -> String {
+    match (a.filter, a.surface) {
+        (FilterKind::Paper, Some(k)) => format!("paper, surface {k}"),
+        (FilterKind::Paper, None) => "paper".to_string(),
+        (FilterKind::Bank, _) if a.surface_changes => "bank, IMM".to_string(),
+        (FilterKind::Bank, _) => "bank".to_string(),
+    }
 }
