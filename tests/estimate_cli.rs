@@ -217,3 +217,34 @@ fn summary_json_and_filter_choices() {
         assert!(String::from_utf8_lossy(&out.stderr).contains("--surface"));
     }
 }
+
+#[test]
+fn smoothed_track_is_closer_to_the_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let (th, truth) = read_csv(&sample("wet-asphalt-truth.csv"));
+    let rms_v = |track: &Path| {
+        let (h, rows) = read_csv(track);
+        assert_eq!(rows.len(), truth.len());
+        let (v, tv) = (col(&h, "v"), col(&th, "v"));
+        let se: f64 = rows
+            .iter()
+            .zip(&truth)
+            .map(|(r, t)| (r[v] - t[tv]).powi(2))
+            .sum();
+        (se / rows.len() as f64).sqrt()
+    };
+    for filter in [
+        &["--filter", "bank"][..],
+        &["--filter", "paper", "--surface", "wet-asphalt"],
+    ] {
+        let f = dir.path().join("f.csv");
+        let s = dir.path().join("s.csv");
+        estimate(&sample("wet-asphalt.log"), filter, &f);
+        let mut args = filter.to_vec();
+        args.push("--smooth");
+        estimate(&sample("wet-asphalt.log"), &args, &s);
+        let (rf, rs) = (rms_v(&f), rms_v(&s));
+        eprintln!("{filter:?}: v RMSE forward {rf:.4} m/s, smoothed {rs:.4} m/s");
+        assert!(rs < rf, "{filter:?}: smoothed {rs} vs forward {rf}");
+    }
+}

@@ -9,6 +9,7 @@ use crate::error::{Error, Result};
 use crate::logfmt::{Input, InputArgs, ReadStats};
 use crate::pipeline::{Decoder, Pipeline, SignalSpec, Stats};
 use crate::surface::Surface;
+use crate::track::TrackSink;
 use crate::track::csv::CsvTrack;
 use crate::vehicle::Vehicle;
 use std::path::PathBuf;
@@ -85,6 +86,13 @@ pub struct Args {
     /// Let the road class change within a stop (interacting multiple model; bank only).
     #[arg(long)]
     pub surface_changes: bool,
+    /// Offline Rauch–Tung–Striebel smoothing: the track is written after a backward pass
+    /// over the stored forward pass (v, λ, μ, s consistent with the final mass). Memory grows
+    /// with the log: about 2.7 KB per decoded (wheel-speed, brake, …) frame for the bank, 0.6 KB
+    /// for the paper filter; a log with wheel speeds and brake at 100 Hz needs ≈ 0.55 MB per
+    /// second of recording with the bank (measured peak RSS, 22 s snow stop).
+    #[arg(long)]
+    pub smooth: bool,
     /// Write a JSON summary: final mass ± σ, road class, braking events, NIS statistics,
     /// frame counts, wall time.
     #[arg(long, value_name = "FILE.json")]
@@ -175,10 +183,19 @@ pub fn run(a: &Args) -> Result<()> {
         vehicle.wheel_radius_m,
     )?;
     let started = std::time::Instant::now();
-    let estimator = make_estimator(a, &vehicle)?;
+    let mut estimator = make_estimator(a, &vehicle)?;
+    if a.smooth && !estimator.enable_smoothing() {
+        return Err(Error::input("this filter cannot smooth (--smooth)"));
+    }
     let mut input = Input::open(&a.log, &a.input)?.with_progress(!a.quiet);
     let mut pipe = Pipeline::new(decoder, estimator);
-    pipe.sinks.push(Box::new(CsvTrack::create(&a.output)?));
+    let track = CsvTrack::create(&a.output)?;
+    let mut smoothed_track = if a.smooth {
+        Some(track)
+    } else {
+        pipe.sinks.push(Box::new(track));
+        None
+    };
     // Create the summary file now, so that a bad path fails before the run.
     let summary_file = match &a.summary {
         Some(p) => Some(
@@ -204,6 +221,14 @@ pub fn run(a: &Args) -> Result<()> {
             "{}: no frame of the wheel-speed or brake messages found ({} frames read)",
             a.log, read.frames
         )));
+    }
+    if let Some(t) = smoothed_track.as_mut() {
+        let name = t.name().to_string();
+        let io = |e| Error::io(format!("writing {name}"), e);
+        for e in pipe.estimator.smoothed() {
+            t.row(&e).map_err(io)?;
+        }
+        t.finish().map_err(io)?;
     }
     let fs = pipe.estimator.summary();
     if let (Some(f), Some(p)) = (summary_file, &a.summary) {

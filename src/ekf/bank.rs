@@ -1146,6 +1146,15 @@ impl Estimator for BankFilter {
         "bank"
     }
 
+    fn enable_smoothing(&mut self) -> bool {
+        BankFilter::enable_smoothing(self);
+        true
+    }
+
+    fn smoothed(&self) -> Vec<Estimate> {
+        BankFilter::smoothed(self)
+    }
+
     fn summary(&self) -> Summary {
         let mut events = self.events.clone();
         if let (Some(ev), Some(l)) = (&self.event, &self.last) {

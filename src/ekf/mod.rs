@@ -66,6 +66,16 @@ pub trait Estimator {
     fn summary(&self) -> Summary {
         Summary::default()
     }
+    /// Keep what a Rauch–Tung–Striebel pass needs; call before the first measurement.
+    /// Returns false when the filter cannot smooth.
+    fn enable_smoothing(&mut self) -> bool {
+        false
+    }
+    /// The whole track so far, smoothed (one estimate per wheel-speed measurement, as from
+    /// `step`); empty unless smoothing was enabled.
+    fn smoothed(&self) -> Vec<Estimate> {
+        Vec::new()
+    }
 }
 
 /// The filter's conclusion at the end of a run (or so far).

@@ -606,6 +606,15 @@ impl Estimator for PaperFilter {
         "paper"
     }
 
+    fn enable_smoothing(&mut self) -> bool {
+        PaperFilter::enable_smoothing(self);
+        true
+    }
+
+    fn smoothed(&self) -> Vec<Estimate> {
+        PaperFilter::smoothed(self)
+    }
+
     fn summary(&self) -> Summary {
         let mut p_surface = [0.0; 4];
         for (k, s) in Surface::ALL.iter().enumerate() {
