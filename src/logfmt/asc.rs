@@ -102,7 +102,7 @@ pub fn parse_date(toks: &[&[u8]]) -> Option<u64> {
     if !(1..=31).contains(&day) || h > 23 || mi > 59 || s > 60 {
         return None;
     }
-    let days = days_from_civil(year, mo, day);
+    let days = days_from_civil(year, mo, day)?;
     if days < 0 {
         return None;
     }
@@ -141,8 +141,9 @@ fn civil_from_days(z: i64) -> (i64, u32, u32) {
     (if m <= 2 { y + 1 } else { y }, m, d)
 }
 
-/// Event time `[-]SECONDS.FRACTION` to signed ns.
-fn event_time(tok: &[u8]) -> Option<i64> {
+/// Event time `[-]SECONDS.FRACTION` to signed ns: `None` when the token is not a time (a
+/// header line), `Some(None)` when it is one but does not fit in i64 nanoseconds.
+fn event_time(tok: &[u8]) -> Option<Option<i64>> {
     let (neg, t) = match tok.strip_prefix(b"-") {
         Some(t) => (true, t),
         None => (false, tok),
@@ -156,8 +157,8 @@ fn event_time(tok: &[u8]) -> Option<i64> {
     {
         return None;
     }
-    let ns = i64::try_from(seconds_to_ns(a, b)?).ok()?;
-    Some(if neg { -ns } else { ns })
+    let ns = seconds_to_ns(a, b).and_then(|ns| i64::try_from(ns).ok());
+    Some(ns.map(|ns| if neg { -ns } else { ns }))
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
@@ -599,10 +600,19 @@ impl Iterator for Reader {
                 }
                 continue;
             };
+            const RANGE: &str = "timestamp out of range";
+            let Some(t) = t else {
+                return Some(Err(self.line_error(number, complete, RANGE.into())));
+            };
             let st = &mut self.st;
             let t = if st.relative {
-                st.last_event += t;
-                st.last_event
+                match st.last_event.checked_add(t) {
+                    Some(sum) => {
+                        st.last_event = sum;
+                        sum
+                    }
+                    None => return Some(Err(self.line_error(number, complete, RANGE.into()))),
+                }
             } else {
                 t
             };
@@ -614,7 +624,10 @@ impl Iterator for Reader {
                 Ok(Event::Frame { ch, frame, dir }) => {
                     let mut buf = itoa(ch);
                     let channel = st.chans.get(buf.as_str_mut());
-                    let t_ns = (st.reference() as i128 + t as i128).max(0) as u64;
+                    let Ok(t_ns) = u64::try_from((st.reference() as i128 + t as i128).max(0))
+                    else {
+                        return Some(Err(self.line_error(number, complete, RANGE.into())));
+                    };
                     return Some(Ok(Record {
                         t_ns,
                         channel,
@@ -976,6 +989,49 @@ mod tests {
             ev("0.0 CANFD Start of measurement", Base::Hex).unwrap(),
             Event::Other
         );
+    }
+
+    fn read(text: &str) -> Vec<std::result::Result<Record, LineError>> {
+        let src = LineSource::from_reader("t.asc", std::io::Cursor::new(text.as_bytes().to_vec()));
+        Reader::new(src).collect()
+    }
+
+    fn msg(r: &std::result::Result<Record, LineError>) -> String {
+        match r {
+            Ok(rec) => format!("ok {}", rec.t_ns),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn timestamps_beyond_u64_nanoseconds_are_line_errors() {
+        // A time that does not fit is reported (it used to be skipped as a header line).
+        let r = read("18446744073.709552 1 123 Rx d 1 01\n1.0 1 123 Rx d 1 02\n");
+        assert_eq!(msg(&r[0]), "t.asc:1: timestamp out of range");
+        assert_eq!(msg(&r[1]), "ok 1000000000");
+        // Relative times that add up beyond i64 ns (used to overflow).
+        let r = read(
+            "base hex timestamps relative\n9000000000.0 1 123 Rx d 1 01\n9000000000.0 1 123 Rx d 1 01\n",
+        );
+        assert_eq!(msg(&r[0]), "ok 9000000000000000000");
+        assert_eq!(msg(&r[1]), "t.asc:3: timestamp out of range");
+        // Header date plus event time beyond u64 ns (used to wrap around).
+        let r = read("date Mon Jan 1 00:00:00.000 am 2554\n9000000000.0 1 123 Rx d 1 01\n");
+        assert_eq!(msg(&r[0]), "t.asc:2: timestamp out of range");
+    }
+
+    #[test]
+    fn absurd_header_years_are_unreadable_dates_not_panics() {
+        for y in ["9223372036854775807", "100000000000000", "3000000"] {
+            let r = read(&format!(
+                "date Mon Jan 1 00:00:00.000 am {y}\n1.0 1 123 Rx d 1 01\n"
+            ));
+            assert!(
+                msg(&r[0]).starts_with("t.asc:1: unreadable `date` line"),
+                "{y}: {r:?}"
+            );
+            assert_eq!(msg(&r[1]), "ok 1000000000");
+        }
     }
 
     #[test]

@@ -307,14 +307,18 @@ pub fn parse_log_line(line: &[u8]) -> std::result::Result<Parsed<'_>, String> {
 // Screen format (candump without -l).
 
 /// Days since 1970-01-01 of a proleptic Gregorian date (Howard Hinnant's algorithm).
-pub(crate) fn days_from_civil(y: i64, m: u32, d: u32) -> i64 {
+pub(crate) fn days_from_civil(y: i64, m: u32, d: u32) -> Option<i64> {
+    // Years a u64-nanosecond timestamp can hold (and no overflow on absurd ones).
+    if !(1970..=2554).contains(&y) {
+        return None;
+    }
     let y = if m <= 2 { y - 1 } else { y };
     let era = y.div_euclid(400);
     let yoe = y - era * 400;
     let mp = (m as i64 + 9) % 12;
     let doy = (153 * mp + 2) / 5 + d as i64 - 1;
     let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    era * 146_097 + doe - 719_468
+    Some(era * 146_097 + doe - 719_468)
 }
 
 /// `YYYY-MM-DD HH:MM:SS.frac` (candump -tA, local time without zone: taken as UTC).
@@ -336,7 +340,7 @@ fn parse_wallclock(s: &[u8]) -> Option<u64> {
     if !frac.bytes().all(|c| c.is_ascii_digit()) {
         return None;
     }
-    let days = days_from_civil(y, mo, da);
+    let days = days_from_civil(y, mo, da)?;
     if days < 0 {
         return None;
     }
@@ -963,6 +967,21 @@ mod tests {
             line_of(&rec),
             "(0000000000.000005) can0 20000080#0000000000000000\n"
         );
+    }
+
+    #[test]
+    fn absurd_wallclock_years_are_errors_not_panics() {
+        for y in ["9223372036854775807", "100000000000000", "3000"] {
+            let line = format!("({y}-01-01 00:00:00.000000)  can0  123   [1]  01");
+            let e = parse_screen_line(line.as_bytes(), 0).err();
+            assert!(
+                e.as_deref()
+                    .is_some_and(|e| e.starts_with("unreadable timestamp")),
+                "{y}: {e:?}"
+            );
+        }
+        let p = parse_screen_line(b"(2024-01-01 00:00:01.500000)  can0  123   [1]  01", 0);
+        assert_eq!(p.map(|p| p.t_ns), Ok(1_704_067_201_500_000_000));
     }
 
     #[test]
