@@ -101,3 +101,114 @@ fn bad_sensor_option_is_usage_error() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("not a number"), "{err}");
 }
+
+#[test]
+fn start_time_beyond_u64_nanoseconds_is_an_input_error_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    for t in ["1e300", "2e10", "18000000000"] {
+        let out = canekf()
+            .args(["simulate", "--start-time", t, "-o"])
+            .arg(dir.path().join("x.log"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "--start-time {t}: {err}");
+        assert!(err.contains("--start-time"), "{err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    // A Unix time is fine.
+    let out = canekf()
+        .args([
+            "simulate",
+            "--start-time",
+            "1700000000",
+            "--duration",
+            "0.05",
+        ])
+        .args(["-o", "-"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.starts_with("(1700000000.000000) can0 "), "{text}");
+}
+
+/// Run canekf with stdout on a pipe that is closed after the first byte (`… | head -c1`):
+/// it must exit 0 without a word on stderr.
+fn closed_pipe_is_quiet(args: &[&str]) {
+    use std::io::Read;
+    use std::process::Stdio;
+    let mut child = canekf()
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = child.stdout.take().unwrap();
+    let mut first = [0u8; 1];
+    out.read_exact(&mut first).unwrap();
+    drop(out);
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{args:?}: {err}");
+    assert!(
+        !err.contains("error") && !err.contains("panicked"),
+        "{args:?}: {err}"
+    );
+}
+
+#[test]
+fn a_closed_pipe_exits_0_quietly() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.log");
+    let log = log.to_str().unwrap();
+    // ~6000 frames: far more than a pipe buffer holds.
+    closed_pipe_is_quiet(&["simulate", "--duration", "30", "-o", "-"]);
+    let st = canekf()
+        .args([
+            "simulate",
+            "--sensors",
+            "wheel-speeds,brake,accel",
+            "-o",
+            log,
+        ])
+        .output()
+        .unwrap();
+    assert!(st.status.success());
+    closed_pipe_is_quiet(&["decode", log]);
+    closed_pipe_is_quiet(&["decode", log, "-s", "WheelSpeeds.WheelSpeed_FL"]);
+    closed_pipe_is_quiet(&["convert", log, "-"]);
+    closed_pipe_is_quiet(&["convert", log, "--to", "asc", "-"]);
+    closed_pipe_is_quiet(&["estimate", log, "-q"]);
+}
+
+#[test]
+fn decode_reports_the_total_of_rejected_lines_like_the_other_readers() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("bad.log");
+    let mut text = String::new();
+    for i in 0..7 {
+        text.push_str(&format!("({i}.000000) can0 12#11\n"));
+    }
+    text.push_str("(8.000000) can0 100#0102030405060708\n");
+    std::fs::write(&log, text).unwrap();
+    for cmd in ["decode", "convert", "info"] {
+        let mut c = canekf();
+        c.arg(cmd).arg(&log);
+        if cmd == "convert" {
+            c.arg("-");
+        }
+        let o = c.output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(0), "{cmd}: {err}");
+        assert!(err.contains("bad.log:1: "), "{cmd}: {err}");
+        assert!(
+            err.contains("7 malformed lines skipped in total (first 5 shown)"),
+            "{cmd}: {err}"
+        );
+    }
+}

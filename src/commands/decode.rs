@@ -270,9 +270,8 @@ impl<'a> Decoder<'a> {
             out.write_all(&line)?;
         }
         out.flush()?;
-        let stats = input.stats();
-        input.check(&stats).map_err(RunError::Other)?;
-        Ok(stats)
+        // Like every other reader: the total of rejected lines when more than were shown.
+        input.finish().map_err(RunError::Other)
     }
 
     fn header(&self, out: &mut impl Write) -> std::io::Result<()> {

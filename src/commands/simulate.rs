@@ -189,6 +189,13 @@ impl Args {
         if !(self.start_time.is_finite() && self.start_time >= 0.0) {
             return Err(Error::input("--start-time must be a non-negative number"));
         }
+        // Every timestamp (start + t, t ≤ duration) must fit the logs' u64 nanoseconds.
+        if self.start_time + c.duration_s > MAX_TIME_S {
+            return Err(Error::input(format!(
+                "--start-time plus --duration must stay below {MAX_TIME_S} s (timestamps are u64 nanoseconds), got {} + {}",
+                self.start_time, c.duration_s
+            )));
+        }
         c.validate()
             .map_err(|e| Error::input(format!("simulation settings: {e}")))?;
         Ok(c)
@@ -257,9 +264,13 @@ impl Encoder {
     }
 }
 
-/// Timestamps are whole microseconds (what candump and ASC carry).
+/// The latest timestamp a log can carry, in s: u64 nanoseconds (year 2554), with margin.
+const MAX_TIME_S: f64 = 18_000_000_000.0;
+
+/// Timestamps are whole microseconds (what candump and ASC carry). Saturates instead of
+/// overflowing (`config` keeps start + duration below [`MAX_TIME_S`]).
 fn stamp_ns(start: f64, t: f64) -> u64 {
-    ((start + t) * 1e6).round() as u64 * 1000
+    (((start + t) * 1e6).round() as u64).saturating_mul(1000)
 }
 
 pub fn run(a: &Args) -> Result<()> {
