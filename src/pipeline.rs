@@ -7,7 +7,6 @@ use crate::ekf::{Estimate, Estimator, MeasKind, Measurement};
 use crate::error::{Error, Result};
 use crate::frame::{FrameKind, Record};
 use crate::track::TrackSink;
-use std::collections::HashMap;
 
 /// Which DBC signal feeds which measurement, with unit overrides.
 #[derive(Clone, Debug, Default)]
@@ -37,7 +36,8 @@ struct Binding {
 /// Turns frames into SI measurements for the estimator.
 pub struct Decoder {
     db: Database,
-    by_message: HashMap<usize, Vec<Binding>>,
+    /// Per message index of `db`: the signals bound in it (empty for most).
+    by_message: Vec<Vec<Binding>>,
 }
 
 impl Decoder {
@@ -49,7 +49,7 @@ impl Decoder {
         brake_gain: f64,
         wheel_radius: f64,
     ) -> Result<Self> {
-        let mut by_message: HashMap<usize, Vec<Binding>> = HashMap::new();
+        let mut by_message: Vec<Vec<Binding>> = vec![Vec::new(); db.messages().len()];
         let mut bind = |name: &str,
                         q: Quantity,
                         kind: MeasKind,
@@ -62,10 +62,7 @@ impl Decoder {
                 factor: c.factor * gain,
                 offset: c.offset * gain,
             };
-            by_message
-                .entry(handle.message)
-                .or_default()
-                .push(Binding { handle, kind, conv });
+            by_message[handle.message].push(Binding { handle, kind, conv });
             Ok(())
         };
         bind(
@@ -131,9 +128,10 @@ impl Decoder {
         let Some(msg) = self.db.message_for(&rec.frame) else {
             return false;
         };
-        let Some(bindings) = self.by_message.get(&msg) else {
+        let bindings = &self.by_message[msg];
+        if bindings.is_empty() {
             return false;
-        };
+        }
         let t = rec.t();
         for b in bindings {
             if let Some(raw) = self.db.decode(b.handle, &rec.frame) {

@@ -32,6 +32,8 @@ pub const COLUMNS: [&str; 18] = [
 pub struct CsvTrack {
     w: csv::Writer<Box<dyn Write>>,
     name: String,
+    /// Scratch text of one numeric field.
+    buf: String,
 }
 
 impl CsvTrack {
@@ -55,6 +57,7 @@ impl CsvTrack {
         Ok(CsvTrack {
             w,
             name: name.to_string(),
+            buf: String::with_capacity(32),
         })
     }
 }
@@ -66,38 +69,43 @@ fn csv_io(e: csv::Error) -> std::io::Error {
     }
 }
 
-/// Shortest round-trip text of a float (`ryu` via the std formatter).
-fn num(x: f64) -> String {
-    if x.is_finite() {
-        format!("{x}")
-    } else {
-        String::new()
+impl CsvTrack {
+    /// One numeric field: the shortest text that reads back as the same f64 (the std
+    /// formatter), empty when not finite. Formatted into a reused buffer: no allocation per row.
+    fn num(&mut self, x: f64) -> csv::Result<()> {
+        use std::fmt::Write as _;
+        self.buf.clear();
+        if x.is_finite() {
+            let _ = write!(self.buf, "{x}");
+        }
+        self.w.write_field(self.buf.as_bytes())
     }
 }
 
 impl TrackSink for CsvTrack {
     fn row(&mut self, e: &Estimate) -> std::io::Result<()> {
-        let fields = [
-            num(e.t),
-            num(e.omega),
-            num(e.v),
-            num(e.slip),
-            num(e.mu),
-            num(e.mass),
-            num(e.omega_sd),
-            num(e.v_sd),
-            num(e.slip_sd),
-            num(e.mu_sd),
-            num(e.mass_sd),
-            e.surface.name().to_string(),
-            num(e.p_surface[0]),
-            num(e.p_surface[1]),
-            num(e.p_surface[2]),
-            num(e.p_surface[3]),
-            num(e.nis),
-            if e.healthy { "ok" } else { "not-converged" }.to_string(),
-        ];
-        self.w.write_record(&fields).map_err(csv_io)
+        (|| -> csv::Result<()> {
+            for x in [
+                e.t, e.omega, e.v, e.slip, e.mu, e.mass, e.omega_sd, e.v_sd, e.slip_sd, e.mu_sd,
+                e.mass_sd,
+            ] {
+                self.num(x)?;
+            }
+            self.w.write_field(e.surface.name())?;
+            for x in [
+                e.p_surface[0],
+                e.p_surface[1],
+                e.p_surface[2],
+                e.p_surface[3],
+                e.nis,
+            ] {
+                self.num(x)?;
+            }
+            self.w
+                .write_field(if e.healthy { "ok" } else { "not-converged" })?;
+            self.w.write_record(None::<&[u8]>)
+        })()
+        .map_err(csv_io)
     }
 
     fn flush(&mut self) -> std::io::Result<()> {
