@@ -3,6 +3,7 @@
 //! scaling), and the same signals must be present (multiplexing, truncated frames).
 //! Needs `CANEKF_PYTHON` (a python with cantools); prints a SKIP line without it.
 
+mod common;
 #[path = "data/dbc/harness.rs"]
 mod harness;
 

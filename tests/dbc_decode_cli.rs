@@ -2,6 +2,7 @@
 //! write (`bench/decode_cantools.py`), the long layout against cantools frame by frame, and
 //! the error paths (unknown signal, broken DBC, lenient DBC, short frames, stdin, --id-mask).
 
+mod common;
 #[path = "data/dbc/harness.rs"]
 mod harness;
 

@@ -5,6 +5,8 @@
 //! Frames are compared field by field (id, extended, kind, FD/BRS/ESI, length, data,
 //! direction, bus) with times relative to the first frame, exact to the microsecond.
 
+mod common;
+
 use canekf::frame::{Direction, FrameKind, Record};
 use canekf::logfmt;
 use std::path::{Path, PathBuf};
@@ -14,28 +16,12 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-fn python() -> Option<PathBuf> {
-    if let Some(p) = std::env::var_os("CANEKF_PYTHON") {
-        return Some(PathBuf::from(p));
-    }
-    let venv = root().join(".venv/bin/python");
-    venv.exists().then_some(venv)
-}
-
 fn have_tool(name: &str) -> bool {
     Command::new(name).output().is_ok()
 }
 
 fn canekf(args: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_canekf"))
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "canekf {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::run_ok(common::canekf().args(args));
 }
 
 /// One frame in a peer-neutral form.
@@ -187,10 +173,7 @@ fn interop_set() -> PathBuf {
 
 #[test]
 fn python_can_writers_are_read_identically() {
-    let Some(py) = python() else {
-        println!(
-            "SKIP python_can_writers_are_read_identically: set CANEKF_PYTHON (python with python-can)"
-        );
+    let Some(py) = common::python("python_can_writers_are_read_identically") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -228,8 +211,7 @@ fn python_can_writers_are_read_identically() {
 
 #[test]
 fn canekf_files_are_read_identically_by_python_can() {
-    let Some(py) = python() else {
-        println!("SKIP canekf_files_are_read_identically_by_python_can: set CANEKF_PYTHON");
+    let Some(py) = common::python("canekf_files_are_read_identically_by_python_can") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -363,13 +345,14 @@ fn asc_with_interface_name_comments_is_read_by_peers() {
         std::fs::read_to_string(d("back.log")).unwrap(),
         std::fs::read_to_string(d("named.log")).unwrap()
     );
-    match python() {
-        Some(py) => assert_same(
+    if let Some(py) =
+        common::python("asc_with_interface_name_comments_is_read_by_peers (python-can part)")
+    {
+        assert_same(
             "python-can ASCReader on named ASC",
             &reference,
             &by_appearance(read_python(&py, &d("named.asc"))),
-        ),
-        None => println!("SKIP python-can part: set CANEKF_PYTHON"),
+        );
     }
     if have_tool("asc2log") {
         let st = Command::new("asc2log")

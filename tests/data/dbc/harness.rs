@@ -9,19 +9,9 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-/// The python with cantools: `CANEKF_PYTHON`, else `.venv/bin/python` in the repo root.
-/// `None` (after printing a SKIP line) when neither exists.
-pub fn python(test: &str) -> Option<PathBuf> {
-    if let Some(p) = std::env::var_os("CANEKF_PYTHON") {
-        return Some(PathBuf::from(p));
-    }
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
-    if venv.exists() {
-        return Some(venv);
-    }
-    println!("SKIP {test}: set CANEKF_PYTHON to a python with cantools (or create .venv)");
-    None
-}
+/// The python with cantools (`CANEKF_PYTHON`, else `.venv/bin/python`): the one lookup in
+/// `tests/common`, so a test that includes this harness also declares `mod common;`.
+pub use crate::common::python;
 
 pub fn script() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/dbc/cantools_decode.py")
