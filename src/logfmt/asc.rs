@@ -459,19 +459,6 @@ impl Reader {
             },
         }
     }
-
-    fn line_error(&self, number: u64, complete: bool, msg: String) -> LineError {
-        let msg = if complete {
-            msg
-        } else {
-            format!("{msg} (truncated last line: the file ends without a newline)")
-        };
-        LineError {
-            file: self.src.name().to_string(),
-            line: number,
-            msg,
-        }
-    }
 }
 
 impl State {
@@ -557,19 +544,11 @@ impl Iterator for Reader {
         loop {
             let line = match self.src.next_line()? {
                 Ok(l) => l,
-                Err(e) => {
-                    let n = self.src.line_number() + 1;
-                    return Some(Err(LineError {
-                        file: self.src.name().to_string(),
-                        line: n,
-                        msg: format!("read error: {e}"),
-                    }));
-                }
+                Err(e) => return Some(Err(self.src.read_error(&e))),
             };
             let (number, complete) = (line.number, line.complete);
             if line.overlong {
-                let msg = format!("line longer than {} bytes", super::lines::MAX_LINE);
-                return Some(Err(self.line_error(number, true, msg)));
+                return Some(Err(self.src.overlong(number)));
             }
             let mut toks: [&[u8]; 100] = [b""; 100];
             let mut n = 0;
@@ -595,14 +574,14 @@ impl Iterator for Reader {
             let Some(t) = event_time(toks[0]) else {
                 let r = self.st.header(toks);
                 if let Err(msg) = r {
-                    let e = self.line_error(number, complete, msg);
+                    let e = self.src.error(number, complete, msg);
                     return Some(Err(e));
                 }
                 continue;
             };
             const RANGE: &str = "timestamp out of range";
             let Some(t) = t else {
-                return Some(Err(self.line_error(number, complete, RANGE.into())));
+                return Some(Err(self.src.error(number, complete, RANGE)));
             };
             let st = &mut self.st;
             let t = if st.relative {
@@ -611,7 +590,7 @@ impl Iterator for Reader {
                         st.last_event = sum;
                         sum
                     }
-                    None => return Some(Err(self.line_error(number, complete, RANGE.into()))),
+                    None => return Some(Err(self.src.error(number, complete, RANGE))),
                 }
             } else {
                 t
@@ -626,7 +605,7 @@ impl Iterator for Reader {
                     let channel = st.chans.get(buf.as_str_mut());
                     let Ok(t_ns) = u64::try_from((st.reference() as i128 + t as i128).max(0))
                     else {
-                        return Some(Err(self.line_error(number, complete, RANGE.into())));
+                        return Some(Err(self.src.error(number, complete, RANGE)));
                     };
                     return Some(Ok(Record {
                         t_ns,
@@ -635,7 +614,7 @@ impl Iterator for Reader {
                         dir,
                     }));
                 }
-                Err(msg) => return Some(Err(self.line_error(number, complete, msg))),
+                Err(msg) => return Some(Err(self.src.error(number, complete, msg))),
             }
         }
     }

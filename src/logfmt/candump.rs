@@ -573,19 +573,6 @@ impl Reader {
             skipped: 0,
         }
     }
-
-    fn error(&self, number: u64, complete: bool, msg: String) -> LineError {
-        let msg = if complete {
-            msg
-        } else {
-            format!("{msg} (truncated last line: the file ends without a newline)")
-        };
-        LineError {
-            file: self.src.name().to_string(),
-            line: number,
-            msg,
-        }
-    }
 }
 
 fn now_ns() -> u64 {
@@ -601,19 +588,11 @@ impl Iterator for Reader {
         loop {
             let line = match self.src.next_line()? {
                 Ok(l) => l,
-                Err(e) => {
-                    let n = self.src.line_number() + 1;
-                    return Some(Err(LineError {
-                        file: self.src.name().to_string(),
-                        line: n,
-                        msg: format!("read error: {e}"),
-                    }));
-                }
+                Err(e) => return Some(Err(self.src.read_error(&e))),
             };
             let (number, complete) = (line.number, line.complete);
             if line.overlong {
-                let msg = format!("line longer than {} bytes", super::lines::MAX_LINE);
-                return Some(Err(self.error(number, true, msg)));
+                return Some(Err(self.src.overlong(number)));
             }
             let text = line.text;
             let blank = text.trim_ascii().is_empty();
@@ -664,7 +643,7 @@ impl Iterator for Reader {
                         dir: p.dir,
                     })
                 }
-                Err(msg) => Err(self.error(number, complete, msg)),
+                Err(msg) => Err(self.src.error(number, complete, msg)),
             });
         }
     }

@@ -3,7 +3,7 @@
 //! (missing file, empty file, binary file). Memory is constant in the file length: a line longer
 //! than [`MAX_LINE`] is cut and reported, never buffered whole.
 
-use crate::error::{Error, Result};
+use crate::error::{Error, LineError, Result};
 use std::fs::File;
 use std::io::{self, BufRead, BufReader, Read};
 
@@ -138,6 +138,31 @@ impl LineSource {
     /// Number of the last line returned.
     pub fn line_number(&self) -> u64 {
         self.line_no
+    }
+
+    /// A rejected line of this source, as every reader reports it: `FILE:LINE: msg`, with a
+    /// note when it is the last line and the file ends without a newline (`complete` false).
+    pub fn error(&self, number: u64, complete: bool, msg: impl Into<String>) -> LineError {
+        let msg = msg.into();
+        LineError {
+            file: self.name.clone(),
+            line: number,
+            msg: if complete {
+                msg
+            } else {
+                format!("{msg} (truncated last line: the file ends without a newline)")
+            },
+        }
+    }
+
+    /// A read error from [`next_line`](Self::next_line), reported at the line it stopped.
+    pub fn read_error(&self, e: &io::Error) -> LineError {
+        self.error(self.line_no + 1, true, format!("read error: {e}"))
+    }
+
+    /// The error for a line that [`next_line`](Self::next_line) cut at [`MAX_LINE`].
+    pub fn overlong(&self, number: u64) -> LineError {
+        self.error(number, true, format!("line longer than {MAX_LINE} bytes"))
     }
 
     /// The next line, `None` at the end of input. A read error is returned once; after it the
