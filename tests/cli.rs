@@ -212,3 +212,41 @@ fn decode_reports_the_total_of_rejected_lines_like_the_other_readers() {
         );
     }
 }
+
+#[test]
+fn simulate_help_defaults_are_the_simulators_defaults() {
+    use canekf::sim::{SimConfig, default_target_slip};
+    use canekf::surface::Surface;
+    let out = canekf().args(["simulate", "-h"]).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    let lines: Vec<&str> = text.lines().collect();
+    let help_of = |flag: &str| -> String {
+        let i = lines
+            .iter()
+            .position(|l| l.trim_start().starts_with(&format!("{flag} <")))
+            .unwrap_or_else(|| panic!("no {flag} in:\n{text}"));
+        // The text is on the flag's line, or on the next when the column is too narrow.
+        format!("{} {}", lines[i], lines.get(i + 1).unwrap_or(&""))
+    };
+    let d = SimConfig::default();
+    for (flag, v) in [
+        ("--v0", d.v0),
+        ("--ramp-rate", d.ramp_bar_per_s),
+        ("--brake-onset", d.brake_onset_s),
+        ("--duration", d.duration_s),
+        ("--v-stop", d.v_stop),
+    ] {
+        let h = help_of(flag);
+        assert!(h.contains(&format!("[default: {v}]")), "{flag}: {h}");
+    }
+    let h = help_of("--target-slip");
+    for (name, s) in [
+        ("dry", Surface::DryAsphalt),
+        ("wet", Surface::WetAsphalt),
+        ("cobblestone", Surface::Cobblestone),
+        ("snow", Surface::Snow),
+    ] {
+        let want = format!("{name} {:.2}", default_target_slip(s));
+        assert!(h.contains(&want), "--target-slip lacks `{want}`: {h}");
+    }
+}

@@ -14,9 +14,11 @@ Examples:
 #[derive(clap::Args, Debug)]
 #[command(after_help = EXAMPLES)]
 pub struct Args {
-    /// Input log (`-` = standard input)
+    /// Input log; `-` reads standard input
+    #[arg(value_name = "IN")]
     pub input: String,
-    /// Output log (`-` = standard output)
+    /// Output log; `-` is standard output
+    #[arg(value_name = "OUT")]
     pub output: String,
     /// Input format [default: from the suffix, else detected]
     #[arg(long, value_enum)]

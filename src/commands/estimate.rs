@@ -32,51 +32,56 @@ Vehicle file (TOML, SI keys; every key optional). The compiled-in defaults:
 #[command(after_help = after_help())]
 pub struct Args {
     /// CAN log: candump (.log) or Vector ASC (.asc); `-` reads standard input.
+    #[arg(value_name = "LOG")]
     pub log: String,
     #[command(flatten)]
     pub input: InputArgs,
     #[command(flatten)]
     pub dbc: DbcArgs,
     /// Vehicle file (TOML) with the wheel radius, inertia, brake gain and mass prior.
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub vehicle: Option<PathBuf>,
     /// Initial mass guess in kg (overrides mass_kg of the vehicle file).
-    #[arg(long)]
+    #[arg(long, value_name = "KG")]
     pub mass: Option<f64>,
     /// Wheel-speed signal of the braked wheel, MSG.SIG.
-    #[arg(long, default_value = "WheelSpeeds.WheelSpeed_FL")]
+    #[arg(
+        long,
+        value_name = "MSG.SIG",
+        default_value = "WheelSpeeds.WheelSpeed_FL"
+    )]
     pub wheel_speed: String,
     /// Brake-pressure signal, MSG.SIG (times brake_gain_nm_per_bar gives the torque)
     /// [default: Brake.BrakePressure when no --brake-torque is given].
-    #[arg(long, conflicts_with = "brake_torque")]
+    #[arg(long, value_name = "MSG.SIG", conflicts_with = "brake_torque")]
     pub brake_pressure: Option<String>,
     /// Brake-torque signal, MSG.SIG.
-    #[arg(long)]
+    #[arg(long, value_name = "MSG.SIG")]
     pub brake_torque: Option<String>,
     /// Reference vehicle-speed signal, MSG.SIG (optional measurement).
-    #[arg(long)]
+    #[arg(long, value_name = "MSG.SIG")]
     pub vehicle_speed: Option<String>,
     /// Longitudinal-acceleration signal, MSG.SIG (optional measurement).
-    #[arg(long)]
+    #[arg(long, value_name = "MSG.SIG")]
     pub accel: Option<String>,
     /// Unit of the wheel-speed signal, overriding the DBC (rad/s, rpm, km/h, m/s, mph).
-    #[arg(long)]
+    #[arg(long, value_name = "UNIT")]
     pub wheel_speed_unit: Option<String>,
     /// Unit of the brake signal, overriding the DBC (pressure: bar, kPa, MPa, psi, Pa;
     /// torque: N.m, Nm, kNm).
-    #[arg(long)]
+    #[arg(long, value_name = "UNIT")]
     pub brake_unit: Option<String>,
     /// Unit of the vehicle-speed signal, overriding the DBC (m/s, km/h, mph).
-    #[arg(long)]
+    #[arg(long, value_name = "UNIT")]
     pub vehicle_speed_unit: Option<String>,
     /// Unit of the acceleration signal, overriding the DBC (m/s^2, g).
-    #[arg(long)]
+    #[arg(long, value_name = "UNIT")]
     pub accel_unit: Option<String>,
     /// Road surface the filter assumes.
     #[arg(long, value_enum, default_value = "dry-asphalt")]
     pub surface: Surface,
-    /// Output track CSV (`-` = standard output).
-    #[arg(short, long, default_value = "-")]
+    /// Output track CSV; `-` is standard output.
+    #[arg(short, long, value_name = "FILE", default_value = "-")]
     pub output: String,
     /// No progress bar and no summary.
     #[arg(short, long)]

@@ -27,47 +27,49 @@ wheel-speed frame on the same time base. The same seed gives byte-identical outp
 #[derive(clap::Args, Debug)]
 #[command(after_help = AFTER_HELP)]
 pub struct Args {
-    /// Output log; the suffix picks the format (.log candump, .asc Vector ASC); `-` = stdout (candump).
-    #[arg(short, long, default_value = "-")]
+    /// Output log; the suffix picks the format (.log candump, .asc Vector ASC); `-` is standard
+    /// output (candump).
+    #[arg(short, long, value_name = "FILE", default_value = "-")]
     pub output: String,
-    /// Log format, overriding the suffix.
+    /// Output log format, overriding the suffix.
     #[arg(long, value_enum)]
     pub format: Option<Format>,
     /// Ground-truth CSV.
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub truth: Option<PathBuf>,
     /// Road surface.
     #[arg(long, value_enum, default_value = "dry-asphalt")]
     pub surface: Surface,
     /// Scale on the surface's friction curve.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, value_name = "SCALE", default_value_t = 1.0)]
     pub friction_scale: f64,
     /// True quarter-vehicle mass in kg [default: mass_kg of the vehicle file].
-    #[arg(long)]
+    #[arg(long, value_name = "KG")]
     pub mass: Option<f64>,
     /// Vehicle file (TOML); see `canekf estimate --help` for its keys.
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub vehicle: Option<PathBuf>,
-    /// Initial speed in m/s.
-    #[arg(long)]
+    /// Initial speed in m/s [default: 25].
+    #[arg(long, value_name = "M/S")]
     pub v0: Option<f64>,
     /// Brake mode: PID slip control or an open-loop pressure ramp.
     #[arg(long, value_enum, default_value = "pid")]
     pub brake: BrakeMode,
-    /// Target slip of the PID controller [default: per surface].
-    #[arg(long)]
+    /// Target slip of the PID controller, 0..1 [default: per surface: dry 0.10, wet 0.08,
+    /// cobblestone 0.20, snow 0.04].
+    #[arg(long, value_name = "SLIP")]
     pub target_slip: Option<f64>,
-    /// Pressure ramp rate in bar/s for --brake ramp.
-    #[arg(long)]
+    /// Pressure ramp rate in bar/s for --brake ramp [default: 100].
+    #[arg(long, value_name = "BAR/S")]
     pub ramp_rate: Option<f64>,
-    /// Free rolling before the brake is applied, in s.
-    #[arg(long)]
+    /// Free rolling before the brake is applied, in s [default: 0.2].
+    #[arg(long, value_name = "S")]
     pub brake_onset: Option<f64>,
-    /// Longest run in s (it also stops when v falls below --v-stop).
-    #[arg(long)]
+    /// Longest run in s (it also stops when v falls below --v-stop) [default: 30].
+    #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
-    /// Stop when the vehicle speed falls below this, in m/s.
-    #[arg(long)]
+    /// Stop when the vehicle speed falls below this, in m/s [default: 1].
+    #[arg(long, value_name = "M/S")]
     pub v_stop: Option<f64>,
     /// Sensors to put on the bus (comma-separated).
     #[arg(
@@ -78,19 +80,19 @@ pub struct Args {
     )]
     pub sensors: Vec<SensorKind>,
     /// Sensor rate, KIND=HZ (repeatable), e.g. vehicle-speed=10.
-    #[arg(long, value_parser = parse_kind_value)]
+    #[arg(long, value_name = "KIND=HZ", value_parser = parse_kind_value)]
     pub rate: Vec<(SensorKind, f64)>,
     /// Sensor white-noise standard deviation in SI units, KIND=SD (repeatable).
-    #[arg(long, value_parser = parse_kind_value)]
+    #[arg(long, value_name = "KIND=SD", value_parser = parse_kind_value)]
     pub noise: Vec<(SensorKind, f64)>,
     /// Random seed.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, value_name = "N", default_value_t = 1)]
     pub seed: u64,
     /// Interface (candump) or channel (ASC) name written in the log.
-    #[arg(long, default_value = "can0")]
+    #[arg(long, value_name = "NAME", default_value = "can0")]
     pub iface: String,
     /// Timestamp of the first sample, in seconds (e.g. a Unix time).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
     pub start_time: f64,
 }
 
