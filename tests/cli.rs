@@ -250,3 +250,39 @@ fn simulate_help_defaults_are_the_simulators_defaults() {
         assert!(h.contains(&want), "--target-slip lacks `{want}`: {h}");
     }
 }
+
+#[test]
+fn truth_csv_errors_name_the_file_with_the_exit_codes_of_the_log_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("x.log");
+    // A missing directory: exit 2, like `-o /nonexistent/x.log`.
+    for (o, t) in [
+        ("/nonexistent/x.log", dir.path().join("t.csv")),
+        (log.to_str().unwrap(), "/nonexistent/t.csv".into()),
+    ] {
+        let out = canekf()
+            .args(["simulate", "--duration", "0.1", "-o", o, "--truth"])
+            .arg(&t)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains("/nonexistent/"), "{err}");
+    }
+    // A full disk while writing: exit 1, naming the file.
+    if std::path::Path::new("/dev/full").exists() {
+        let out = canekf()
+            .args([
+                "simulate",
+                "-o",
+                log.to_str().unwrap(),
+                "--truth",
+                "/dev/full",
+            ])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{err}");
+        assert!(err.contains("writing /dev/full"), "{err}");
+    }
+}

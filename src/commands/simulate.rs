@@ -7,6 +7,7 @@ use crate::frame::Record;
 use crate::logfmt::{self, Format, LogWriter};
 use crate::sim::{self, BrakeMode, Sample, SensorKind, SensorSpec, SimConfig, TruthRow};
 use crate::surface::Surface;
+use crate::track::csv::csv_io;
 use crate::vehicle::Vehicle;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -280,12 +281,19 @@ pub fn run(a: &Args) -> Result<()> {
     let cfg = a.config(&vehicle)?;
     let mut enc = Encoder::new()?;
     let mut log: Box<dyn LogWriter> = logfmt::create(&a.output, a.format)?;
+    let truth_name = a.truth.as_ref().map(|p| p.display().to_string());
     let mut truth = match &a.truth {
-        Some(p) => Some(
-            csv::Writer::from_path(p)
-                .map_err(|e| Error::other(format!("creating {}: {e}", p.display())))?,
-        ),
+        Some(p) => Some(csv::Writer::from_writer(
+            std::fs::File::create(p)
+                .map_err(|e| Error::io(format!("creating {}", p.display()), e))?,
+        )),
         None => None,
+    };
+    let truth_err_of = |e: std::io::Error| {
+        Error::io(
+            format!("writing {}", truth_name.as_deref().unwrap_or("truth CSV")),
+            e,
+        )
     };
     let channel: Arc<str> = Arc::from(a.iface.as_str());
     let out_name = if a.output == "-" {
@@ -318,7 +326,7 @@ pub fn run(a: &Args) -> Result<()> {
             let mut r = *row;
             r.t = stamp_ns(a.start_time, row.t) as f64 * 1e-9;
             if let Err(e) = w.serialize(r) {
-                truth_err = Some(Error::other(format!("writing truth CSV: {e}")));
+                truth_err = Some(truth_err_of(csv_io(e)));
             }
         }
     };
@@ -327,8 +335,7 @@ pub fn run(a: &Args) -> Result<()> {
         .finish()
         .map_err(|e| Error::io(format!("writing {out_name}"), e));
     if let Some(w) = truth.as_mut() {
-        w.flush()
-            .map_err(|e| Error::io("writing truth CSV".to_string(), e))?;
+        w.flush().map_err(truth_err_of)?;
     }
     if let Some(e) = err {
         return Err(e);

@@ -62,7 +62,8 @@ impl CsvTrack {
     }
 }
 
-fn csv_io(e: csv::Error) -> std::io::Error {
+/// The I/O error inside a csv error (what `Error::io` wants), else the csv error as one.
+pub(crate) fn csv_io(e: csv::Error) -> std::io::Error {
     match e.into_kind() {
         csv::ErrorKind::Io(e) => e,
         other => std::io::Error::other(format!("{other:?}")),
