@@ -66,8 +66,8 @@ pub(super) fn compile(
             }
         }
     };
-    let raw_ids = raw_message_ids(owned.as_deref().unwrap_or(text));
-    let messages = compile_dbc(&dbc, name, lenient, &raw_ids, &mut warnings)?;
+    let ix = TextIndex::scan(owned.as_deref().unwrap_or(text));
+    let messages = compile_dbc(&dbc, name, lenient, &ix, &mut warnings)?;
     Ok((messages, warnings))
 }
 
@@ -131,23 +131,63 @@ fn locate(text: &str, e: &DbcError) -> (Option<usize>, String) {
     }
 }
 
-/// Raw `BO_` ids by message name, scanned from the text: can-dbc truncates a standard id above
-/// 0xFFFF, and an id above 0x7FF without bit 31 needs a warning.
-fn raw_message_ids(text: &str) -> HashMap<String, u64> {
-    let mut ids = HashMap::new();
-    for l in text.lines() {
-        let Some(rest) = l.trim_start().strip_prefix("BO_ ") else {
-            continue;
-        };
-        let mut it = rest.split_whitespace();
-        let (Some(id), Some(name)) = (it.next(), it.next()) else {
-            continue;
-        };
-        if let Ok(id) = id.parse::<u64>() {
-            ids.insert(name.trim_end_matches(':').to_string(), id);
+/// What the text says that can-dbc does not keep: the raw `BO_` ids (can-dbc truncates a
+/// standard id above 0xFFFF, and an id above 0x7FF without bit 31 needs a warning), and the
+/// line of each `BO_` and `SG_`, so that messages about them read `FILE:LINE: …`.
+#[derive(Default)]
+struct TextIndex {
+    /// Message name → (raw id, 1-based line of its `BO_`).
+    messages: HashMap<String, (Option<u64>, usize)>,
+    /// (message, signal) → 1-based line of its `SG_`.
+    signals: HashMap<(String, String), usize>,
+}
+
+impl TextIndex {
+    fn scan(text: &str) -> TextIndex {
+        let mut ix = TextIndex::default();
+        let mut current: Option<String> = None;
+        for (i, l) in text.lines().enumerate() {
+            let l = l.trim_start();
+            if let Some(rest) = l.strip_prefix("BO_ ") {
+                let mut it = rest.split_whitespace();
+                let (Some(id), Some(name)) = (it.next(), it.next()) else {
+                    continue;
+                };
+                let name = name.trim_end_matches(':').to_string();
+                ix.messages
+                    .entry(name.clone())
+                    .or_insert((id.parse::<u64>().ok(), i + 1));
+                current = Some(name);
+            } else if let Some(rest) = l.strip_prefix("SG_ ")
+                && let (Some(m), Some(sig)) = (&current, rest.split_whitespace().next())
+            {
+                ix.signals
+                    .entry((m.clone(), sig.to_string()))
+                    .or_insert(i + 1);
+            }
+        }
+        ix
+    }
+
+    fn raw_id(&self, msg: &str) -> Option<u64> {
+        self.messages.get(msg).and_then(|m| m.0)
+    }
+
+    /// `FILE:LINE` of a message's `BO_` (`FILE` when not found).
+    fn message_at(&self, file: &str, msg: &str) -> String {
+        match self.messages.get(msg) {
+            Some((_, line)) => format!("{file}:{line}"),
+            None => file.to_string(),
         }
     }
-    ids
+
+    /// `FILE:LINE` of a signal's `SG_` (else of its message).
+    fn signal_at(&self, file: &str, msg: &str, sig: &str) -> String {
+        match self.signals.get(&(msg.to_string(), sig.to_string())) {
+            Some(line) => format!("{file}:{line}"),
+            None => self.message_at(file, msg),
+        }
+    }
 }
 
 fn num(v: &NumericValue) -> f64 {
@@ -217,7 +257,7 @@ fn compile_dbc(
     dbc: &Dbc,
     name: &str,
     lenient: bool,
-    raw_ids: &HashMap<String, u64>,
+    ix: &TextIndex,
     warnings: &mut Vec<String>,
 ) -> Result<Vec<Message>> {
     let mut out = Vec::with_capacity(dbc.messages.len());
@@ -227,17 +267,19 @@ fn compile_dbc(
         }
         let (id, extended) = match m.id {
             MessageId::Extended(id) => (id, true),
-            MessageId::Standard(id) => match raw_ids.get(&m.name) {
-                Some(&raw) if raw > 0x7FF && raw <= 0x1FFF_FFFF => {
+            MessageId::Standard(id) => match ix.raw_id(&m.name) {
+                Some(raw) if raw > 0x7FF && raw <= 0x1FFF_FFFF => {
                     warnings.push(format!(
-                        "{name}: message {} has id {raw} (0x{raw:X}) above 0x7FF without the extended-id bit 31; treated as the extended id 0x{raw:X}",
+                        "{}: message {} has id {raw} (0x{raw:X}) above 0x7FF without the extended-id bit 31; treated as the extended id 0x{raw:X}",
+                        ix.message_at(name, &m.name),
                         m.name
                     ));
                     (raw as u32, true)
                 }
-                Some(&raw) if raw > 0x1FFF_FFFF => {
+                Some(raw) if raw > 0x1FFF_FFFF => {
                     return Err(Error::input(format!(
-                        "{name}: message {} has id {raw}, which is neither an 11-bit id nor a 29-bit id with bit 31 set",
+                        "{}: message {} has id {raw}, which is neither an 11-bit id nor a 29-bit id with bit 31 set",
+                        ix.message_at(name, &m.name),
                         m.name
                     )));
                 }
@@ -247,8 +289,10 @@ fn compile_dbc(
         let size = usize::try_from(m.size).unwrap_or(usize::MAX);
         if size > MAX_DATA {
             let msg = format!(
-                "{name}: message {} declares {} bytes; CAN FD frames carry at most {MAX_DATA}",
-                m.name, m.size
+                "{}: message {} declares {} bytes; CAN FD frames carry at most {MAX_DATA}",
+                ix.message_at(name, &m.name),
+                m.name,
+                m.size
             );
             if lenient {
                 warnings.push(format!("{msg}; message dropped"));
@@ -279,7 +323,8 @@ fn compile_dbc(
                 ByteOrder::BigEndian => Order::Motorola,
             };
             let fail = |why: String, warnings: &mut Vec<String>| -> Result<()> {
-                let msg = format!("{name}: signal {}.{}: {why}", m.name, s.name);
+                let at = ix.signal_at(name, &m.name, &s.name);
+                let msg = format!("{at}: signal {}.{}: {why}", m.name, s.name);
                 if lenient {
                     warnings.push(format!("{msg}; signal dropped"));
                     Ok(())
@@ -296,7 +341,8 @@ fn compile_dbc(
             };
             if layout.bytes_needed() > size {
                 warnings.push(format!(
-                    "{name}: signal {}.{} needs {} bytes but message {} declares {size}; it decodes only from frames long enough",
+                    "{}: signal {}.{} needs {} bytes but message {} declares {size}; it decodes only from frames long enough",
+                    ix.signal_at(name, &m.name, &s.name),
                     m.name,
                     s.name,
                     layout.bytes_needed(),
@@ -383,7 +429,8 @@ fn compile_dbc(
                     }),
                     None => {
                         return Err(Error::input(format!(
-                            "{name}: SG_MUL_VAL_ of {}.{sname} names multiplexor {mux_name}, which the message does not have",
+                            "{}: SG_MUL_VAL_ of {}.{sname} names multiplexor {mux_name}, which the message does not have",
+                            ix.message_at(name, &m.name),
                             m.name
                         )));
                     }
@@ -399,7 +446,8 @@ fn compile_dbc(
                             }),
                             _ => {
                                 return Err(Error::input(format!(
-                                    "{name}: signal {}.{sname} is multiplexed (m{n}) but the message has {} plain multiplexor (M) signals and no SG_MUL_VAL_ for it",
+                                    "{}: signal {}.{sname} is multiplexed (m{n}) but the message has {} plain multiplexor (M) signals and no SG_MUL_VAL_ for it",
+                                    ix.signal_at(name, &m.name, sname),
                                     m.name,
                                     plain_mux.len()
                                 )));
@@ -423,8 +471,10 @@ fn compile_dbc(
                 steps += 1;
                 if steps > signals.len() {
                     return Err(Error::input(format!(
-                        "{name}: message {}: multiplexors of signal {} form a cycle",
-                        m.name, signals[start].name
+                        "{}: message {}: multiplexors of signal {} form a cycle",
+                        ix.signal_at(name, &m.name, &signals[start].name),
+                        m.name,
+                        signals[start].name
                     )));
                 }
             }
@@ -483,6 +533,45 @@ mod tests {
         let e = compile(&text, "bad.dbc", false).unwrap_err().to_string();
         assert!(e.starts_with("bad.dbc:12: DBC syntax error"), "{e}");
         assert!(e.contains("--lenient-dbc"), "{e}");
+    }
+
+    #[test]
+    fn semantic_errors_name_the_line_of_the_message_or_signal() {
+        // Line 9 is the BO_, line 10 the first SG_, line 11 the second.
+        let sg = |a: &str, b: &str| {
+            format!(
+                "{HEAD}BO_ 100 M: 8 A\n SG_ A : {a} (1,0) [0|0] \"\" A\n SG_ B{b} (1,0) [0|0] \"\" A\n"
+            )
+        };
+        let err = |text: &str| compile(text, "l.dbc", false).unwrap_err().to_string();
+        let e = err(&sg("0|8@1+", " : 8|0@1+"));
+        assert!(e.starts_with("l.dbc:11: signal M.B: length 0"), "{e}");
+        let e = err(&sg("0|8@1+", " m1 : 8|8@1+"));
+        assert!(
+            e.starts_with("l.dbc:11: signal M.B is multiplexed (m1)"),
+            "{e}"
+        );
+        let e = err(&format!(
+            "{HEAD}BO_ 100 M: 255 A\n SG_ A : 0|8@1+ (1,0) [0|0] \"\" A\n"
+        ));
+        assert!(
+            e.starts_with("l.dbc:9: message M declares 255 bytes"),
+            "{e}"
+        );
+        let (_, w) = compile(&sg("500|8@1+", " : 8|8@1+"), "l.dbc", false).unwrap();
+        assert!(
+            w.iter()
+                .any(|w| w.starts_with("l.dbc:10: signal M.A needs 64 bytes")),
+            "{w:?}"
+        );
+        // Lenient mode drops the signal and says where it was.
+        let (msgs, w) = compile(&sg("0|8@1+", " : 8|0@1+"), "l.dbc", true).unwrap();
+        assert_eq!(msgs[0].signals.len(), 1);
+        assert!(
+            w.iter()
+                .any(|w| w.starts_with("l.dbc:11: signal M.B") && w.ends_with("signal dropped")),
+            "{w:?}"
+        );
     }
 
     #[test]
