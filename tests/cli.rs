@@ -286,3 +286,32 @@ fn truth_csv_errors_name_the_file_with_the_exit_codes_of_the_log_output() {
         assert!(err.contains("writing /dev/full"), "{err}");
     }
 }
+
+#[test]
+fn a_vehicle_too_stiff_to_integrate_is_an_input_error_not_a_hang() {
+    let dir = tempfile::tempdir().unwrap();
+    let v = dir.path().join("v.toml");
+    for bad in [
+        "wheel_radius_m = 1e300",
+        "wheel_inertia_kg_m2 = 1e-300",
+        "mass_kg = 1e300",
+    ] {
+        std::fs::write(&v, format!("{bad}\n")).unwrap();
+        let t0 = std::time::Instant::now();
+        let out = canekf()
+            .args(["simulate", "-o"])
+            .arg(dir.path().join("x.log"))
+            .arg("--vehicle")
+            .arg(&v)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bad}: {err}");
+        assert!(err.contains("too stiff"), "{bad}: {err}");
+        assert!(
+            t0.elapsed().as_secs() < 20,
+            "{bad}: took {:?}",
+            t0.elapsed()
+        );
+    }
+}

@@ -26,6 +26,9 @@ use sensors::SensorBank;
 /// Events closer than this (s) are treated as simultaneous.
 const TIME_TOL: f64 = 1e-9;
 
+/// Most RK4 steps a run may need (the defaults need 3e5; `v_stop` 0 about 3e6).
+const MAX_STEPS: f64 = 1e8;
+
 /// How the brake is applied.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum BrakeMode {
@@ -345,6 +348,22 @@ pub fn run(
     cfg.validate()
         .map_err(|m| Error::input(format!("simulation settings: {m}")))?;
     let plant = cfg.plant(vehicle);
+    // The RK4 step is cut to 1/a where the plant is stiff (`integrate_to`); a is largest at
+    // free rolling at the lowest speed the run reaches. Refuse vehicles for which that would
+    // take forever (or a = ∞, which would never advance) instead of hanging.
+    let v_low = cfg.v_stop.max(plant.v_eps);
+    let a_max = plant.stiffness(&State {
+        v: v_low,
+        omega: v_low / plant.r,
+        p: 0.0,
+        impulse: 0.0,
+    });
+    let steps = cfg.duration_s * a_max.max(1.0 / cfg.dt);
+    if steps.is_nan() || steps > MAX_STEPS {
+        return Err(Error::input(format!(
+            "simulation settings: the wheel mode is too stiff to integrate (rate {a_max:e} 1/s at {v_low} m/s: up to {steps:e} RK4 steps, at most {MAX_STEPS:e}); check wheel_radius_m, wheel_inertia_kg_m2 and the mass"
+        )));
+    }
     let mut sim = Simulator::new(cfg, plant);
     Ok(sim.run(on_sample, on_truth))
 }
