@@ -186,6 +186,8 @@ struct Decoder<'a> {
     /// Wide: the current text of each column.
     cells: Vec<String>,
     seen: Vec<bool>,
+    /// Long: the text of one row (kept to reuse its allocation).
+    scratch: String,
     short: Vec<ShortFrames>,
     rows: u64,
     matched: u64,
@@ -214,6 +216,7 @@ impl<'a> Decoder<'a> {
             per_message,
             cells: vec![String::new(); columns.len()],
             seen: vec![false; columns.len()],
+            scratch: String::new(),
             columns,
             short: (0..n)
                 .map(|_| ShortFrames {
@@ -342,7 +345,7 @@ impl<'a> Decoder<'a> {
 
     fn long_rows(&mut self, mi: usize, rec: &Record, t: &str, line: &mut Vec<u8>) {
         let m = self.db.message(mi);
-        let mut buf = String::new();
+        let mut buf = std::mem::take(&mut self.scratch);
         for &(si, c) in &self.per_message[mi] {
             let h = SignalHandle {
                 message: mi,
@@ -367,6 +370,7 @@ impl<'a> Decoder<'a> {
             buf.push('\n');
             line.extend_from_slice(buf.as_bytes());
         }
+        self.scratch = buf;
     }
 
     /// Summary on stderr: short frames per message (count and first examples), and chosen

@@ -239,31 +239,33 @@ impl Encoder {
     }
 
     fn frame(&mut self, s: &Sample) -> Result<crate::frame::Frame> {
-        let (msg, values): (usize, Vec<(usize, f64)>) = match s.kind {
-            SensorKind::WheelSpeeds => (
-                self.wheels[0].message,
-                (0..4)
-                    .map(|i| (self.wheels[i].signal, s.values[i]))
-                    .collect(),
-            ),
+        // (signal, value) pairs of the sample's message, on the stack: no allocation per frame.
+        let mut v = [(0usize, 0.0f64); 4];
+        let (msg, n) = match s.kind {
+            SensorKind::WheelSpeeds => {
+                for (i, (w, x)) in self.wheels.iter().zip(s.values).enumerate() {
+                    v[i] = (w.signal, x);
+                }
+                (self.wheels[0].message, 4)
+            }
             SensorKind::Brake => {
                 let c = (self.brake_count % 16) as f64;
                 self.brake_count += 1;
-                (
-                    self.pressure.message,
-                    vec![
-                        (self.pressure.signal, s.values[0]),
-                        (self.torque.signal, s.values[1]),
-                        (self.counter.signal, c),
-                    ],
-                )
+                v[0] = (self.pressure.signal, s.values[0]);
+                v[1] = (self.torque.signal, s.values[1]);
+                v[2] = (self.counter.signal, c);
+                (self.pressure.message, 3)
             }
             SensorKind::VehicleSpeed => {
-                (self.speed.message, vec![(self.speed.signal, s.values[0])])
+                v[0] = (self.speed.signal, s.values[0]);
+                (self.speed.message, 1)
             }
-            SensorKind::Accel => (self.accel.message, vec![(self.accel.signal, s.values[0])]),
+            SensorKind::Accel => {
+                v[0] = (self.accel.signal, s.values[0]);
+                (self.accel.message, 1)
+            }
         };
-        self.db.encode(msg, &values)
+        self.db.encode(msg, &v[..n])
     }
 }
 
