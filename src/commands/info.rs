@@ -16,7 +16,8 @@ Examples:
 #[derive(clap::Args, Debug)]
 #[command(after_help = EXAMPLES)]
 pub struct Args {
-    /// Log file (candump .log or Vector .asc; `-` = standard input)
+    /// CAN log (candump .log or Vector ASC .asc); `-` reads standard input
+    #[arg(value_name = "LOG")]
     pub log: String,
     #[command(flatten)]
     pub input: InputArgs,
