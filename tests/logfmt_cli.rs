@@ -215,3 +215,35 @@ fn candump_asc_candump_round_trip_is_byte_identical() {
         .success();
     assert_eq!(std::fs::read_to_string(&back).unwrap(), canon);
 }
+
+#[test]
+fn interface_numbers_at_the_end_of_u32_convert_and_select_without_overflow() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = "(1.000000) can4294967295 123#11\n(2.000000) can4294967294 123#22\n";
+    let f = write(dir.path(), "big.log", log.as_bytes());
+    let asc = dir.path().join("big.asc");
+    let back = dir.path().join("back.log");
+    canekf().args(["convert", &f]).arg(&asc).assert().success();
+    canekf()
+        .arg("convert")
+        .arg(&asc)
+        .arg(&back)
+        .assert()
+        .success();
+    // canN is ASC channel N+1; can4294967295 has no such channel and keeps its name in a comment.
+    assert_eq!(
+        std::fs::read_to_string(&back).unwrap(),
+        log.replace("(1.", "(0000000001.")
+            .replace("(2.", "(0000000002.")
+    );
+    canekf()
+        .args(["info", &f, "--iface", "can4294967295"])
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("frames:     1 "));
+    canekf()
+        .args(["info", &f, "--channel", "4294967295"])
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("frames:     1 "));
+}

@@ -731,7 +731,7 @@ impl Writer {
                 name.strip_prefix("can")
                     .and_then(|k| k.parse::<u32>().ok())
                     .filter(|k| k.to_string() == name[3..])
-                    .map(|k| k + 1)
+                    .and_then(|k| k.checked_add(1))
             })
             .filter(|&n| !taken(n, &self.channels));
         let n = match wanted {

@@ -78,7 +78,8 @@ impl BusSelector {
                         || name
                             .strip_prefix("can")
                             .and_then(|k| k.parse::<u32>().ok())
-                            .is_some_and(|k| channel.parse::<u32>().ok() == Some(k + 1))
+                            .and_then(|k| k.checked_add(1))
+                            .is_some_and(|k1| channel.parse::<u32>().ok() == Some(k1))
                 }
                 None => channel == name,
             },
@@ -86,11 +87,12 @@ impl BusSelector {
                 if numeric {
                     channel.parse::<u32>().ok() == Some(*n)
                 } else {
+                    let Some(k) = n.checked_sub(1) else {
+                        return false;
+                    };
                     channel
                         .strip_prefix("can")
-                        .and_then(|k| k.parse::<u32>().ok())
-                        == Some(n - 1)
-                        && channel[3..] == (n - 1).to_string()
+                        .is_some_and(|rest| rest == k.to_string())
                 }
             }
         }
@@ -376,5 +378,13 @@ mod tests {
         assert!(s.matches("1", None) && s.matches("can0", None) && s.matches("1", Some("x")));
         assert!(!s.matches("can1", None) && !s.matches("can01", None) && !s.matches("2", None));
         assert!(InputArgs::default().selector().is_none());
+        // Names at the end of the u32 range: no overflow, no false match.
+        let top = BusSelector::Iface("can4294967295".into());
+        assert!(top.matches("can4294967295", None));
+        assert!(!top.matches("4294967295", None) && !top.matches("0", None));
+        assert!(!top.matches("4294967296", None));
+        let s = BusSelector::Iface("can4294967294".into());
+        assert!(s.matches("4294967295", None));
+        assert!(!BusSelector::Channel(0).matches("can0", None));
     }
 }
