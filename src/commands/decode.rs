@@ -128,6 +128,11 @@ fn choose(db: &Database, signals: &[String], messages: &[String]) -> Result<Vec<
     }
     for m in messages {
         let m = m.trim();
+        if m.is_empty() {
+            return Err(Error::input(
+                "empty message name in --message (expected MSG)",
+            ));
+        }
         let mi = db.message_by_name(m).ok_or_else(|| {
             let names: Vec<&str> = db.messages().iter().map(|m| m.name.as_str()).collect();
             Error::input(format!(

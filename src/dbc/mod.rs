@@ -301,6 +301,11 @@ impl Database {
 
     /// Find `MSG.SIG` (or a bare `SIG` when unique).
     pub fn signal(&self, spec: &str) -> Result<SignalHandle> {
+        if spec.is_empty() || spec.starts_with('.') || spec.ends_with('.') {
+            return Err(Error::input(format!(
+                "`{spec}` is not a signal name: expected MSG.SIG (or SIG when its name is unique)"
+            )));
+        }
         if let Some((msg, sig)) = spec.split_once('.') {
             let Some(mi) = self.message_by_name(msg) else {
                 return Err(Error::input(format!(
@@ -613,6 +618,20 @@ VAL_ 200 Gear 0 "P" 1 "R" 2 "N" 3 "D" ;
         assert_eq!(db.warnings().len(), 1, "{:?}", db.warnings());
         db.set_id_mask(u32::MAX);
         assert!(db.warnings().is_empty());
+    }
+
+    #[test]
+    fn empty_signal_specs_say_what_is_expected() {
+        let db = db();
+        for spec in ["", ".", "Intel.", ".U16"] {
+            let e = db.signal(spec).unwrap_err().to_string();
+            assert_eq!(
+                e,
+                format!(
+                    "`{spec}` is not a signal name: expected MSG.SIG (or SIG when its name is unique)"
+                )
+            );
+        }
     }
 
     #[test]
