@@ -46,7 +46,7 @@ pub enum Fill {
 #[derive(clap::Args, Debug)]
 #[command(after_help = EXAMPLES)]
 pub struct Args {
-    /// CAN log (candump or Vector ASC); `-` reads standard input
+    /// CAN log (candump .log or Vector ASC .asc); `-` reads standard input
     #[arg(value_name = "LOG")]
     pub log: String,
     #[command(flatten)]
@@ -128,6 +128,11 @@ fn choose(db: &Database, signals: &[String], messages: &[String]) -> Result<Vec<
     }
     for m in messages {
         let m = m.trim();
+        if m.is_empty() {
+            return Err(Error::input(
+                "empty message name in --message (expected MSG)",
+            ));
+        }
         let mi = db.message_by_name(m).ok_or_else(|| {
             let names: Vec<&str> = db.messages().iter().map(|m| m.name.as_str()).collect();
             Error::input(format!(
@@ -186,6 +191,8 @@ struct Decoder<'a> {
     /// Wide: the current text of each column.
     cells: Vec<String>,
     seen: Vec<bool>,
+    /// Long: the text of one row (kept to reuse its allocation).
+    scratch: String,
     short: Vec<ShortFrames>,
     rows: u64,
     matched: u64,
@@ -214,6 +221,7 @@ impl<'a> Decoder<'a> {
             per_message,
             cells: vec![String::new(); columns.len()],
             seen: vec![false; columns.len()],
+            scratch: String::new(),
             columns,
             short: (0..n)
                 .map(|_| ShortFrames {
@@ -270,9 +278,8 @@ impl<'a> Decoder<'a> {
             out.write_all(&line)?;
         }
         out.flush()?;
-        let stats = input.stats();
-        input.check(&stats).map_err(RunError::Other)?;
-        Ok(stats)
+        // Like every other reader: the total of rejected lines when more than were shown.
+        input.finish().map_err(RunError::Other)
     }
 
     fn header(&self, out: &mut impl Write) -> std::io::Result<()> {
@@ -343,7 +350,7 @@ impl<'a> Decoder<'a> {
 
     fn long_rows(&mut self, mi: usize, rec: &Record, t: &str, line: &mut Vec<u8>) {
         let m = self.db.message(mi);
-        let mut buf = String::new();
+        let mut buf = std::mem::take(&mut self.scratch);
         for &(si, c) in &self.per_message[mi] {
             let h = SignalHandle {
                 message: mi,
@@ -368,6 +375,7 @@ impl<'a> Decoder<'a> {
             buf.push('\n');
             line.extend_from_slice(buf.as_bytes());
         }
+        self.scratch = buf;
     }
 
     /// Summary on stderr: short frames per message (count and first examples), and chosen

@@ -7,6 +7,7 @@ use crate::frame::Record;
 use crate::logfmt::{self, Format, LogWriter};
 use crate::sim::{self, BrakeMode, Sample, SensorKind, SensorSpec, SimConfig, TruthRow};
 use crate::surface::Surface;
+use crate::track::csv::csv_io;
 use crate::vehicle::Vehicle;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -27,47 +28,49 @@ wheel-speed frame on the same time base. The same seed gives byte-identical outp
 #[derive(clap::Args, Debug)]
 #[command(after_help = AFTER_HELP)]
 pub struct Args {
-    /// Output log; the suffix picks the format (.log candump, .asc Vector ASC); `-` = stdout (candump).
-    #[arg(short, long, default_value = "-")]
+    /// Output log; the suffix picks the format (.log candump, .asc Vector ASC); `-` is standard
+    /// output (candump).
+    #[arg(short, long, value_name = "FILE", default_value = "-")]
     pub output: String,
-    /// Log format, overriding the suffix.
+    /// Output log format, overriding the suffix.
     #[arg(long, value_enum)]
     pub format: Option<Format>,
     /// Ground-truth CSV.
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub truth: Option<PathBuf>,
     /// Road surface.
     #[arg(long, value_enum, default_value = "dry-asphalt")]
     pub surface: Surface,
     /// Scale on the surface's friction curve.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, value_name = "SCALE", default_value_t = 1.0)]
     pub friction_scale: f64,
     /// True quarter-vehicle mass in kg [default: mass_kg of the vehicle file].
-    #[arg(long)]
+    #[arg(long, value_name = "KG")]
     pub mass: Option<f64>,
     /// Vehicle file (TOML); see `canekf estimate --help` for its keys.
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub vehicle: Option<PathBuf>,
-    /// Initial speed in m/s.
-    #[arg(long)]
+    /// Initial speed in m/s [default: 25].
+    #[arg(long, value_name = "M/S")]
     pub v0: Option<f64>,
     /// Brake mode: PID slip control or an open-loop pressure ramp.
     #[arg(long, value_enum, default_value = "pid")]
     pub brake: BrakeMode,
-    /// Target slip of the PID controller [default: per surface].
-    #[arg(long)]
+    /// Target slip of the PID controller, 0..1 [default: per surface: dry 0.10, wet 0.08,
+    /// cobblestone 0.20, snow 0.04].
+    #[arg(long, value_name = "SLIP")]
     pub target_slip: Option<f64>,
-    /// Pressure ramp rate in bar/s for --brake ramp.
-    #[arg(long)]
+    /// Pressure ramp rate in bar/s for --brake ramp [default: 100].
+    #[arg(long, value_name = "BAR/S")]
     pub ramp_rate: Option<f64>,
-    /// Free rolling before the brake is applied, in s.
-    #[arg(long)]
+    /// Free rolling before the brake is applied, in s [default: 0.2].
+    #[arg(long, value_name = "S")]
     pub brake_onset: Option<f64>,
-    /// Longest run in s (it also stops when v falls below --v-stop).
-    #[arg(long)]
+    /// Longest run in s (it also stops when v falls below --v-stop) [default: 30].
+    #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
-    /// Stop when the vehicle speed falls below this, in m/s.
-    #[arg(long)]
+    /// Stop when the vehicle speed falls below this, in m/s [default: 1].
+    #[arg(long, value_name = "M/S")]
     pub v_stop: Option<f64>,
     /// Sensors to put on the bus (comma-separated).
     #[arg(
@@ -78,19 +81,19 @@ pub struct Args {
     )]
     pub sensors: Vec<SensorKind>,
     /// Sensor rate, KIND=HZ (repeatable), e.g. vehicle-speed=10.
-    #[arg(long, value_parser = parse_kind_value)]
+    #[arg(long, value_name = "KIND=HZ", value_parser = parse_kind_value)]
     pub rate: Vec<(SensorKind, f64)>,
     /// Sensor white-noise standard deviation in SI units, KIND=SD (repeatable).
-    #[arg(long, value_parser = parse_kind_value)]
+    #[arg(long, value_name = "KIND=SD", value_parser = parse_kind_value)]
     pub noise: Vec<(SensorKind, f64)>,
     /// Random seed.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, value_name = "N", default_value_t = 1)]
     pub seed: u64,
     /// Interface (candump) or channel (ASC) name written in the log.
-    #[arg(long, default_value = "can0")]
+    #[arg(long, value_name = "NAME", default_value = "can0")]
     pub iface: String,
     /// Timestamp of the first sample, in seconds (e.g. a Unix time).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
     pub start_time: f64,
 }
 
@@ -189,6 +192,13 @@ impl Args {
         if !(self.start_time.is_finite() && self.start_time >= 0.0) {
             return Err(Error::input("--start-time must be a non-negative number"));
         }
+        // Every timestamp (start + t, t ≤ duration) must fit the logs' u64 nanoseconds.
+        if self.start_time + c.duration_s > MAX_TIME_S {
+            return Err(Error::input(format!(
+                "--start-time plus --duration must stay below {MAX_TIME_S} s (timestamps are u64 nanoseconds), got {} + {}",
+                self.start_time, c.duration_s
+            )));
+        }
         c.validate()
             .map_err(|e| Error::input(format!("simulation settings: {e}")))?;
         Ok(c)
@@ -229,37 +239,43 @@ impl Encoder {
     }
 
     fn frame(&mut self, s: &Sample) -> Result<crate::frame::Frame> {
-        let (msg, values): (usize, Vec<(usize, f64)>) = match s.kind {
-            SensorKind::WheelSpeeds => (
-                self.wheels[0].message,
-                (0..4)
-                    .map(|i| (self.wheels[i].signal, s.values[i]))
-                    .collect(),
-            ),
+        // (signal, value) pairs of the sample's message, on the stack: no allocation per frame.
+        let mut v = [(0usize, 0.0f64); 4];
+        let (msg, n) = match s.kind {
+            SensorKind::WheelSpeeds => {
+                for (i, (w, x)) in self.wheels.iter().zip(s.values).enumerate() {
+                    v[i] = (w.signal, x);
+                }
+                (self.wheels[0].message, 4)
+            }
             SensorKind::Brake => {
                 let c = (self.brake_count % 16) as f64;
                 self.brake_count += 1;
-                (
-                    self.pressure.message,
-                    vec![
-                        (self.pressure.signal, s.values[0]),
-                        (self.torque.signal, s.values[1]),
-                        (self.counter.signal, c),
-                    ],
-                )
+                v[0] = (self.pressure.signal, s.values[0]);
+                v[1] = (self.torque.signal, s.values[1]);
+                v[2] = (self.counter.signal, c);
+                (self.pressure.message, 3)
             }
             SensorKind::VehicleSpeed => {
-                (self.speed.message, vec![(self.speed.signal, s.values[0])])
+                v[0] = (self.speed.signal, s.values[0]);
+                (self.speed.message, 1)
             }
-            SensorKind::Accel => (self.accel.message, vec![(self.accel.signal, s.values[0])]),
+            SensorKind::Accel => {
+                v[0] = (self.accel.signal, s.values[0]);
+                (self.accel.message, 1)
+            }
         };
-        self.db.encode(msg, &values)
+        self.db.encode(msg, &v[..n])
     }
 }
 
-/// Timestamps are whole microseconds (what candump and ASC carry).
+/// The latest timestamp a log can carry, in s: u64 nanoseconds (year 2554), with margin.
+const MAX_TIME_S: f64 = 18_000_000_000.0;
+
+/// Timestamps are whole microseconds (what candump and ASC carry). Saturates instead of
+/// overflowing (`config` keeps start + duration below [`MAX_TIME_S`]).
 fn stamp_ns(start: f64, t: f64) -> u64 {
-    ((start + t) * 1e6).round() as u64 * 1000
+    (((start + t) * 1e6).round() as u64).saturating_mul(1000)
 }
 
 pub fn run(a: &Args) -> Result<()> {
@@ -267,12 +283,19 @@ pub fn run(a: &Args) -> Result<()> {
     let cfg = a.config(&vehicle)?;
     let mut enc = Encoder::new()?;
     let mut log: Box<dyn LogWriter> = logfmt::create(&a.output, a.format)?;
+    let truth_name = a.truth.as_ref().map(|p| p.display().to_string());
     let mut truth = match &a.truth {
-        Some(p) => Some(
-            csv::Writer::from_path(p)
-                .map_err(|e| Error::other(format!("creating {}: {e}", p.display())))?,
-        ),
+        Some(p) => Some(csv::Writer::from_writer(
+            std::fs::File::create(p)
+                .map_err(|e| Error::io(format!("creating {}", p.display()), e))?,
+        )),
         None => None,
+    };
+    let truth_err_of = |e: std::io::Error| {
+        Error::io(
+            format!("writing {}", truth_name.as_deref().unwrap_or("truth CSV")),
+            e,
+        )
     };
     let channel: Arc<str> = Arc::from(a.iface.as_str());
     let out_name = if a.output == "-" {
@@ -305,7 +328,7 @@ pub fn run(a: &Args) -> Result<()> {
             let mut r = *row;
             r.t = stamp_ns(a.start_time, row.t) as f64 * 1e-9;
             if let Err(e) = w.serialize(r) {
-                truth_err = Some(Error::other(format!("writing truth CSV: {e}")));
+                truth_err = Some(truth_err_of(csv_io(e)));
             }
         }
     };
@@ -314,8 +337,7 @@ pub fn run(a: &Args) -> Result<()> {
         .finish()
         .map_err(|e| Error::io(format!("writing {out_name}"), e));
     if let Some(w) = truth.as_mut() {
-        w.flush()
-            .map_err(|e| Error::io("writing truth CSV".to_string(), e))?;
+        w.flush().map_err(truth_err_of)?;
     }
     if let Some(e) = err {
         return Err(e);
