@@ -24,6 +24,8 @@ pub enum Command {
     Simulate(commands::simulate::Args),
     /// Decode a CAN log with a DBC and estimate slip, friction, speed and mass.
     Estimate(commands::estimate::Args),
+    /// Send a log's frames onto SocketCAN interfaces at their recorded times (like canplayer).
+    Replay(commands::replay::Args),
 }
 
 #[cfg(test)]

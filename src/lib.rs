@@ -9,6 +9,7 @@ pub mod dbc;
 pub mod ekf;
 pub mod error;
 pub mod frame;
+pub mod live;
 pub mod logfmt;
 pub mod pipeline;
 pub mod sim;

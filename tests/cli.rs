@@ -53,7 +53,10 @@ fn estimate_help_prints_vehicle_defaults() {
 fn bad_usage_exits_2() {
     let out = canekf().args(["estimate"]).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
-    let out = canekf().args(["simulate", "--surface", "ice"]).output().unwrap();
+    let out = canekf()
+        .args(["simulate", "--surface", "ice"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("dry-asphalt"), "{err}");

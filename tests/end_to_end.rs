@@ -31,7 +31,11 @@ fn simulate_and_estimate(dir: &Path, surface: &str, guess: f64) -> (f64, f64, f6
     );
     let (h, rows) = read_csv(&track);
     let (th, trows) = read_csv(&truth);
-    assert_eq!(rows.len(), trows.len(), "one track row per wheel-speed frame");
+    assert_eq!(
+        rows.len(),
+        trows.len(),
+        "one track row per wheel-speed frame"
+    );
     let last = rows.last().unwrap();
     let true_mass = trows.last().unwrap()[col(&th, "mass")];
     // Track and truth share the time base.
@@ -44,7 +48,10 @@ fn dry_asphalt_mass_within_2_percent_from_30_percent_off() {
     let dir = tempfile::tempdir().unwrap();
     let (m, sd, truth) = simulate_and_estimate(dir.path(), "dry-asphalt", 350.0 * 1.3);
     let err = (m - truth) / truth;
-    eprintln!("dry-asphalt: mass {m:.2} ± {sd:.2} kg, truth {truth}, error {:+.3}%", err * 100.0);
+    eprintln!(
+        "dry-asphalt: mass {m:.2} ± {sd:.2} kg, truth {truth}, error {:+.3}%",
+        err * 100.0
+    );
     assert!(err.abs() < 0.02, "mass {m} vs {truth}");
 }
 
@@ -54,7 +61,10 @@ fn every_surface_mass_estimate_from_30_percent_low() {
     for s in ["dry-asphalt", "wet-asphalt", "cobblestone", "snow"] {
         let (m, sd, truth) = simulate_and_estimate(dir.path(), s, 350.0 * 0.7);
         let err = (m - truth) / truth;
-        eprintln!("{s}: mass {m:.2} ± {sd:.2} kg, truth {truth}, error {:+.3}%", err * 100.0);
+        eprintln!(
+            "{s}: mass {m:.2} ± {sd:.2} kg, truth {truth}, error {:+.3}%",
+            err * 100.0
+        );
         assert!(m.is_finite() && sd.is_finite() && sd > 0.0);
         assert!(err.abs() < 0.05, "{s}: mass {m} vs {truth}");
     }
@@ -92,13 +102,22 @@ fn simulated_log_reads_back_in_cantools() {
     };
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("run.log");
-    let args = ["canekf", "simulate", "--surface", "wet-asphalt", "--seed", "3", "-o"];
+    let args = [
+        "canekf",
+        "simulate",
+        "--surface",
+        "wet-asphalt",
+        "--seed",
+        "3",
+        "-o",
+    ];
     run_ok(canekf().args(&args[1..]).arg(&log));
 
     // What the simulator produced before quantisation, through the library with the same
     // arguments.
-    let cli = <canekf::cli::Cli as clap::Parser>::try_parse_from(args.iter().copied().chain(["x.log"]))
-        .unwrap();
+    let cli =
+        <canekf::cli::Cli as clap::Parser>::try_parse_from(args.iter().copied().chain(["x.log"]))
+            .unwrap();
     let canekf::cli::Command::Simulate(a) = cli.command else {
         panic!("not simulate")
     };

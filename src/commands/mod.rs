@@ -1,6 +1,7 @@
 //! One module per subcommand: each turns its arguments into a checked configuration and runs it.
 
 pub mod estimate;
+pub mod replay;
 pub mod simulate;
 
 use crate::cli::{Cli, Command};
@@ -11,5 +12,6 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Simulate(a) => simulate::run(&a),
         Command::Estimate(a) => estimate::run(&a),
+        Command::Replay(a) => replay::run(&a),
     }
 }

@@ -39,7 +39,12 @@ pub fn run_ok(cmd: &mut Command) -> String {
 /// Read a CSV into its header and rows of floats (non-numeric fields become NaN).
 pub fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
     let mut r = csv::Reader::from_path(path).expect("open csv");
-    let header: Vec<String> = r.headers().expect("header").iter().map(String::from).collect();
+    let header: Vec<String> = r
+        .headers()
+        .expect("header")
+        .iter()
+        .map(String::from)
+        .collect();
     let rows = r
         .records()
         .map(|rec| {

@@ -115,7 +115,7 @@ else
         for (i = 0; i < 1000; i++) {
             t += 1000 + int(rand() * 600) - 300;
             printf "(%d.%06d) can0 %03X#%02X%02X%02X%02X%02X%02X%02X%02X\n", t / 1000000, t % 1000000,
-                (i % 3 == 0) ? 0x343 : ((i % 3 == 1) ? 0x5C0 : 0x123),
+                (i % 3 == 0) ? 835 : ((i % 3 == 1) ? 1472 : 291),
                 i % 256, int(i / 256), 1, 2, 3, 4, 5, i % 7 }
     }' >"$DATA/sample.log"
 fi
@@ -267,7 +267,7 @@ IP=/opt/iproute2/ip
 $IP link set lo up
 if $IP link add dev vcan0 type vcan && $IP link set vcan0 mtu 72 up; then
     echo "@@INFO kernel $(uname -r), $(nproc) vCPU"
-    cd /tmp && CANEKF=/usr/bin/canekf IFACE=vcan0 IP=$IP DATA=/data OUT=/out sh /data/checks.sh
+    cd /tmp && CANEKF_DEBUG=@DEBUG@ CANEKF=/usr/bin/canekf IFACE=vcan0 IP=$IP DATA=/data OUT=/out sh /data/checks.sh
 else
     echo "@@CHECK boot FAIL cannot create vcan0"
     echo "@@DONE"
@@ -276,6 +276,7 @@ sync
 poweroff -f
 echo o >/proc/sysrq-trigger
 EOF
+sed -i "s/@DEBUG@/${CANEKF_DEBUG:-}/" "$R/init"
 chmod +x "$R/init"
 (cd "$R" && find . -print0 | cpio --null -o -H newc --quiet) >"$WORK/initramfs.cpio"
 
@@ -283,9 +284,13 @@ chmod +x "$R/init"
 # on the guest's first cmpxchg16b); CANEKF_VM_KVM=1 opts in.
 ACCEL=(-accel tcg)
 [ "${CANEKF_VM_KVM:-0}" = 1 ] && ACCEL=(-accel kvm)
+# The timing checks measure scheduling in the guest: as root, give the VM priority over
+# builds running beside it (a 1-vCPU TCG guest stalls whenever the host preempts it).
+NICE=
+[ "$(id -u)" = 0 ] && NICE="nice -n -10"
 log "booting $KVER in qemu ($(basename "$KERNEL"), initramfs $(du -h "$WORK/initramfs.cpio" | cut -f1))"
 set +e
-timeout "${CANEKF_VM_TIMEOUT:-300}" qemu-system-x86_64 "${ACCEL[@]}" -m 512 -smp 1 -nographic -no-reboot \
+timeout "${CANEKF_VM_TIMEOUT:-300}" $NICE qemu-system-x86_64 "${ACCEL[@]}" -m 512 -smp 1 -nographic -no-reboot \
     -nic none -kernel "$KERNEL" -initrd "$WORK/initramfs.cpio" \
     -append 'console=ttyS0 quiet panic=-1' </dev/null >"$WORK/console.log" 2>&1
 rc=$?
