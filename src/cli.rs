@@ -24,6 +24,10 @@ pub enum Command {
     Simulate(commands::simulate::Args),
     /// Decode a CAN log with a DBC and estimate slip, friction, speed and mass.
     Estimate(commands::estimate::Args),
+    /// Convert a log between candump and Vector ASC.
+    Convert(commands::convert::Args),
+    /// Show what is in a log: format, buses, time span, frames per id, rejected lines.
+    Info(commands::info::Args),
     /// Send a log's frames onto SocketCAN interfaces at their recorded times (like canplayer).
     Replay(commands::replay::Args),
 }
