@@ -30,6 +30,8 @@ pub enum Command {
     Info(commands::info::Args),
     /// Send a log's frames onto SocketCAN interfaces at their recorded times (like canplayer).
     Replay(commands::replay::Args),
+    /// Estimate live from a SocketCAN interface (or standard input) with a status line.
+    Monitor(Box<commands::monitor::Args>),
 }
 
 #[cfg(test)]

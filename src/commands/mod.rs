@@ -3,6 +3,7 @@
 pub mod convert;
 pub mod estimate;
 pub mod info;
+pub mod monitor;
 pub mod replay;
 pub mod simulate;
 
@@ -17,5 +18,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Convert(a) => convert::run(&a),
         Command::Info(a) => info::run(&a),
         Command::Replay(a) => replay::run(&a),
+        Command::Monitor(a) => monitor::run(&a),
     }
 }

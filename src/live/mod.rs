@@ -2,6 +2,7 @@
 //! on a monotonic clock ([`replay`]), and the monitor's loop around the shared pipeline
 //! ([`monitor`]).
 
+pub mod monitor;
 pub mod replay;
 pub mod socket;
 

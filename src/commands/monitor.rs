@@ -1,0 +1,246 @@
+//! `canekf monitor --iface vcan0`: estimate live from a SocketCAN interface (or from
+//! standard input / a file in real time) through the same pipeline as `canekf estimate`.
+
+use crate::commands::estimate;
+use crate::error::{Error, Result};
+use crate::live::monitor::{self, Ending, LoopOptions, ReaderSource, SocketSource, Source};
+use crate::live::socket::{IdFilter, OpenOptions, Timestamps};
+use crate::live::stop_flag;
+use crate::logfmt::{self, Format, Input, InputArgs};
+use crate::pipeline::{Decoder, Pipeline};
+use crate::surface::Surface;
+use crate::track::csv::CsvTrack;
+use std::path::PathBuf;
+
+const AFTER_HELP: &str = "\
+Examples:
+  canekf monitor --iface vcan0 -o track.csv --record raw.log
+  canekf monitor --iface can0 --dbc car.dbc --wheel-speed WHEEL_SPEEDS.WHEEL_SPEED_FL \\
+      --brake-torque BRAKE.TORQUE_FL --ids 0B4,224 --wait
+  candump -L vcan0 | canekf monitor -
+  canekf monitor sample_logs/dry-asphalt.log        (a file, played at its recorded pace)
+
+The signal flags are those of `canekf estimate` (see its --help). The status line shows the
+current speed v, slip λ, friction μ, mass ± 1σ, road class, frames/s, error frames and the
+frames the kernel dropped; on a terminal it is refreshed in place, otherwise printed once a
+second. -o and --record are flushed twice a second and completely on Ctrl-C or SIGTERM.
+The interface going down or disappearing ends the run with exit code 1 after flushing
+(with --wait: waits for it to come back).";
+
+#[derive(clap::Args, Debug)]
+#[command(after_help = AFTER_HELP)]
+pub struct Args {
+    /// Read this log file (in real time) or `-` (standard input) instead of an interface.
+    #[arg(
+        value_name = "LOG|-",
+        required_unless_present = "iface",
+        conflicts_with = "iface"
+    )]
+    pub source: Option<String>,
+    /// SocketCAN interface to read.
+    #[arg(short, long, value_name = "IFACE")]
+    pub iface: Option<String>,
+    /// Wait for a missing or down interface, and for it to come back after it went away.
+    #[arg(long)]
+    pub wait: bool,
+    /// Only these ids (hex, 8 digits = extended; `id:mask` too), installed as kernel CAN filters.
+    #[arg(long, value_name = "IDS")]
+    pub ids: Option<String>,
+    /// Receive timestamps: kernel (as candump) or the controller's hardware clock.
+    #[arg(long, value_enum, default_value = "kernel")]
+    pub timestamps: Timestamps,
+    /// Socket receive buffer in bytes (absorbs bursts; forced past rmem_max as root).
+    #[arg(long, default_value_t = 8 << 20)]
+    pub rcvbuf: usize,
+    /// Time scale for a log file source (2.0 = twice as fast); 0 reads it as fast as possible.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Log format of a file or standard input source.
+    #[arg(long, value_enum)]
+    pub format: Option<Format>,
+    /// Write the track CSV here as it goes (`-` = standard output).
+    #[arg(short, long)]
+    pub output: Option<String>,
+    /// Record the raw frames to this candump log as they arrive.
+    #[arg(long, value_name = "LOG")]
+    pub record: Option<String>,
+    /// DBC file (default: the bundled dbc/canekf.dbc).
+    #[arg(long)]
+    pub dbc: Option<PathBuf>,
+    /// Vehicle file (TOML), as for estimate.
+    #[arg(long)]
+    pub vehicle: Option<PathBuf>,
+    /// Initial mass guess in kg.
+    #[arg(long)]
+    pub mass: Option<f64>,
+    /// Wheel-speed signal of the braked wheel, MSG.SIG.
+    #[arg(long, default_value = "WheelSpeeds.WheelSpeed_FL")]
+    pub wheel_speed: String,
+    /// Brake-pressure signal, MSG.SIG [default: Brake.BrakePressure when no --brake-torque].
+    #[arg(long, conflicts_with = "brake_torque")]
+    pub brake_pressure: Option<String>,
+    /// Brake-torque signal, MSG.SIG.
+    #[arg(long)]
+    pub brake_torque: Option<String>,
+    /// Reference vehicle-speed signal, MSG.SIG.
+    #[arg(long)]
+    pub vehicle_speed: Option<String>,
+    /// Longitudinal-acceleration signal, MSG.SIG.
+    #[arg(long)]
+    pub accel: Option<String>,
+    /// Unit of the wheel-speed signal, overriding the DBC.
+    #[arg(long)]
+    pub wheel_speed_unit: Option<String>,
+    /// Unit of the brake signal, overriding the DBC.
+    #[arg(long)]
+    pub brake_unit: Option<String>,
+    /// Unit of the vehicle-speed signal, overriding the DBC.
+    #[arg(long)]
+    pub vehicle_speed_unit: Option<String>,
+    /// Unit of the acceleration signal, overriding the DBC.
+    #[arg(long)]
+    pub accel_unit: Option<String>,
+    /// Road surface the filter assumes.
+    #[arg(long, value_enum, default_value = "dry-asphalt")]
+    pub surface: Surface,
+    /// No status line and no summary.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+impl Args {
+    /// The same model settings as `canekf estimate` with these flags, so that both build
+    /// their decoder and estimator the same way.
+    fn as_estimate(&self) -> estimate::Args {
+        estimate::Args {
+            log: self.source.clone().unwrap_or_default(),
+            format: self.format,
+            dbc: self.dbc.clone(),
+            vehicle: self.vehicle.clone(),
+            mass: self.mass,
+            wheel_speed: self.wheel_speed.clone(),
+            brake_pressure: self.brake_pressure.clone(),
+            brake_torque: self.brake_torque.clone(),
+            vehicle_speed: self.vehicle_speed.clone(),
+            accel: self.accel.clone(),
+            wheel_speed_unit: self.wheel_speed_unit.clone(),
+            brake_unit: self.brake_unit.clone(),
+            vehicle_speed_unit: self.vehicle_speed_unit.clone(),
+            accel_unit: self.accel_unit.clone(),
+            surface: self.surface,
+            output: self.output.clone().unwrap_or_else(|| "-".into()),
+            strict: false,
+            quiet: self.quiet,
+        }
+    }
+}
+
+pub fn run(a: &Args) -> Result<()> {
+    let e = a.as_estimate();
+    let vehicle = e.vehicle()?;
+    let decoder = Decoder::new(
+        e.database()?,
+        &e.signal_spec(),
+        vehicle.brake_gain_nm_per_bar,
+        vehicle.wheel_radius_m,
+    )?;
+    let estimator = estimate::make_estimator(&vehicle, a.surface)?;
+    let filters = match &a.ids {
+        Some(s) => IdFilter::parse_list(s).map_err(|e| Error::input(format!("--ids: {e}")))?,
+        None => Vec::new(),
+    };
+    if !(a.speed.is_finite() && a.speed >= 0.0) {
+        return Err(Error::input(format!(
+            "--speed must be 0 or positive, got {}",
+            a.speed
+        )));
+    }
+
+    let stop = stop_flag();
+    // The source first: a missing interface is reported before any output file is created.
+    let mut opts = LoopOptions {
+        quiet: a.quiet,
+        ..LoopOptions::default()
+    };
+    let mut source: Box<dyn Source> = match (&a.iface, &a.source) {
+        (Some(name), _) => {
+            let o = OpenOptions {
+                filters: filters.clone(),
+                error_frames: true,
+                rcvbuf: a.rcvbuf,
+                timestamps: a.timestamps,
+                recv_own: false,
+            };
+            Box::new(SocketSource::open(name, o, a.wait, &stop)?)
+        }
+        (None, Some(path)) => {
+            opts.filters = filters;
+            let pace = (path != "-" && a.speed > 0.0).then_some(a.speed);
+            let (path, format) = (path.clone(), a.format);
+            Box::new(ReaderSource::spawn(
+                move || {
+                    let args = InputArgs {
+                        format,
+                        ..InputArgs::default()
+                    };
+                    let input = Input::open(&path, &args)?;
+                    Ok((input.name().to_string(), input))
+                },
+                pace,
+            )?)
+        }
+        (None, None) => return Err(Error::input("give --iface IFACE, a log file or `-`")),
+    };
+
+    let mut pipe = Pipeline::new(decoder, estimator);
+    if let Some(o) = &a.output {
+        pipe.sinks.push(Box::new(CsvTrack::create(o)?));
+    }
+    let mut record = match &a.record {
+        Some(p) => Some(logfmt::create(p, Some(Format::Candump))?),
+        None => None,
+    };
+    let record_name = a.record.clone().unwrap_or_default();
+    let label = source.label();
+    let (ending, st) = monitor::run(
+        source.as_mut(),
+        &mut pipe,
+        record.as_deref_mut(),
+        &record_name,
+        &stop,
+        &opts,
+    )?;
+    if !a.quiet {
+        eprintln!(
+            "canekf monitor: {label}: {} after {:.1} s",
+            match ending {
+                Ending::EndOfInput => "end of input",
+                Ending::Signal => "stopped by a signal",
+            },
+            st.elapsed.as_secs_f64()
+        );
+        if let Some(e) = &pipe.last {
+            eprintln!(
+                "  final mass      {:.1} ± {:.1} kg (1σ), road {}{}",
+                e.mass,
+                e.mass_sd,
+                e.surface.name(),
+                if e.healthy { "" } else { " (NOT CONVERGED)" }
+            );
+        }
+        eprintln!(
+            "  frames {}  decoded {}  track rows {}  error frames {}  kernel drops {}{}",
+            st.frames,
+            pipe.stats.frames_decoded,
+            pipe.stats.rows,
+            st.error_frames,
+            st.kernel_drops,
+            if st.filtered > 0 {
+                format!("  left out by --ids {}", st.filtered)
+            } else {
+                String::new()
+            }
+        );
+    }
+    Ok(())
+}
