@@ -202,6 +202,9 @@ pub fn run(a: &Args) -> Result<()> {
     };
     let record_name = a.record.clone().unwrap_or_default();
     let label = source.label();
+    if !a.quiet {
+        eprintln!("canekf monitor: reading {label} (Ctrl-C to stop)");
+    }
     let (ending, st) = monitor::run(
         source.as_mut(),
         &mut pipe,

@@ -30,6 +30,11 @@ pub trait Source {
     fn next(&mut self, timeout: Duration, stop: &AtomicBool) -> Result<Event>;
     /// What is being read, for messages.
     fn label(&self) -> String;
+    /// A record already queued, without waiting (used to drain a socket on stop; a file or
+    /// pipe is not drained).
+    fn try_next(&mut self) -> Result<Option<Received>> {
+        Ok(None)
+    }
     /// Frames the kernel dropped before we could read them (sockets only).
     fn drops(&self) -> u64 {
         0
@@ -48,6 +53,8 @@ pub struct SocketSource {
     last_drops: u32,
     /// Times the interface went away and came back.
     pub reconnects: u64,
+    /// The interface went away: frames still queued are read first, then this is reported.
+    gone: Option<String>,
 }
 
 impl SocketSource {
@@ -61,9 +68,25 @@ impl SocketSource {
             drops_before: 0,
             last_drops: 0,
             reconnects: 0,
+            gone: None,
         };
         s.connect(stop, true)?;
         Ok(s)
+    }
+
+    /// Wrap an open socket (any datagram socket carrying CAN frames, see
+    /// [`CanIface::from_fd`]); it is not reopened when it fails.
+    pub fn from_iface(iface: CanIface) -> Self {
+        SocketSource {
+            name: iface.name().to_string(),
+            iface: Some(iface),
+            opts: OpenOptions::default(),
+            wait: false,
+            drops_before: 0,
+            last_drops: 0,
+            reconnects: 0,
+            gone: None,
+        }
     }
 
     fn connect(&mut self, stop: &AtomicBool, first: bool) -> Result<()> {
@@ -96,38 +119,49 @@ impl SocketSource {
     }
 }
 
+impl SocketSource {
+    fn frame(&mut self, r: Received) -> Event {
+        if let Some(d) = r.drops {
+            self.last_drops = d;
+        }
+        Event::Frame(r)
+    }
+}
+
 impl Source for SocketSource {
     fn next(&mut self, timeout: Duration, stop: &AtomicBool) -> Result<Event> {
         let Some(iface) = self.iface.as_mut() else {
             // Stopped while waiting for the interface.
             return Ok(Event::End);
         };
-        match iface.recv(Some(timeout)) {
-            Ok(Some(r)) => {
-                if let Some(d) = r.drops {
-                    self.last_drops = d;
-                }
-                Ok(Event::Frame(r))
+        if self.gone.is_some() {
+            // The kernel reports the error before the frames still queued: drain them.
+            if let Ok(Some(r)) = iface.try_recv() {
+                return Ok(self.frame(r));
             }
+            let what = self.gone.take().unwrap_or_default();
+            if !self.wait {
+                return Err(Error::other(format!(
+                    "{what} (use --wait to wait for it to come back)"
+                )));
+            }
+            eprintln!("canekf monitor: {what}; waiting for it to come back");
+            self.drops_before += self.last_drops;
+            self.last_drops = 0;
+            self.iface = None;
+            self.reconnects += 1;
+            self.connect(stop, false)?;
+            return Ok(Event::Idle);
+        }
+        match iface.recv(Some(timeout)) {
+            Ok(Some(r)) => Ok(self.frame(r)),
             Ok(None) => Ok(Event::Idle),
             Err(e) if matches!(e.raw_os_error(), Some(libc::ENETDOWN | libc::ENODEV)) => {
-                let state = link_state(&self.name);
-                let what = if state == LinkState::Missing {
+                self.gone = Some(if link_state(&self.name) == LinkState::Missing {
                     format!("CAN interface '{}' disappeared", self.name)
                 } else {
                     format!("CAN interface '{}' went down", self.name)
-                };
-                if !self.wait {
-                    return Err(Error::other(format!(
-                        "{what} (use --wait to wait for it to come back)"
-                    )));
-                }
-                eprintln!("canekf monitor: {what}; waiting for it to come back");
-                self.drops_before += self.last_drops;
-                self.last_drops = 0;
-                self.iface = None;
-                self.reconnects += 1;
-                self.connect(stop, false)?;
+                });
                 Ok(Event::Idle)
             }
             Err(e) => Err(Error::io(format!("reading CAN interface {}", self.name), e)),
@@ -140,6 +174,21 @@ impl Source for SocketSource {
 
     fn drops(&self) -> u64 {
         self.drops_before as u64 + self.last_drops as u64
+    }
+
+    fn try_next(&mut self) -> Result<Option<Received>> {
+        let Some(iface) = self.iface.as_mut() else {
+            return Ok(None);
+        };
+        match iface.try_recv() {
+            Ok(Some(r)) => {
+                if let Some(d) = r.drops {
+                    self.last_drops = d;
+                }
+                Ok(Some(r))
+            }
+            _ => Ok(None),
+        }
     }
 }
 
@@ -306,13 +355,24 @@ pub fn run(
     let mut win_start = Instant::now();
     let mut win_frames = 0u64;
     let mut fps = 0.0;
+    let mut drain_start: Option<Instant> = None;
 
     let result = (|| -> Result<Ending> {
         loop {
-            if stop.load(Ordering::Relaxed) {
-                return Ok(Ending::Signal);
-            }
-            match source.next(Duration::from_millis(50), stop)? {
+            let event = if stop.load(Ordering::Relaxed) {
+                // What the kernel already queued for us was received: take it in too
+                // (for at most a second), then stop.
+                if drain_start.get_or_insert_with(Instant::now).elapsed() > Duration::from_secs(1) {
+                    return Ok(Ending::Signal);
+                }
+                match source.try_next()? {
+                    Some(r) => Event::Frame(r),
+                    None => return Ok(Ending::Signal),
+                }
+            } else {
+                source.next(Duration::from_millis(50), stop)?
+            };
+            match event {
                 Event::End => return Ok(Ending::EndOfInput),
                 Event::Idle => {}
                 Event::Frame(r) => {

@@ -293,6 +293,9 @@ pub fn iface_error(name: &str, state: LinkState) -> Error {
     }
 }
 
+/// One datagram: its length, kernel timestamp (ns) and the drop counter.
+type RawRecv = (usize, Option<u64>, Option<u32>);
+
 /// A raw CAN socket bound to one interface.
 pub struct CanIface {
     sock: CanFdSocket,
@@ -387,62 +390,101 @@ impl CanIface {
     /// Wait up to `timeout` for a frame (`None` = forever). `Ok(None)` on timeout.
     /// A down or vanished interface is an error (`ENETDOWN` / `ENODEV`).
     pub fn recv(&mut self, timeout: Option<Duration>) -> io::Result<Option<Received>> {
-        if let Some(t) = timeout {
-            let mut fds = [PollFd::new(self.sock.as_fd(), PollFlags::POLLIN)];
-            let ms = PollTimeout::try_from(t.as_millis().min(i32::MAX as u128) as i32)
-                .unwrap_or(PollTimeout::MAX);
-            match poll(&mut fds, ms) {
-                Ok(0) => return Ok(None),
-                Ok(_) => {}
-                Err(Errno::EINTR) => return Ok(None),
-                Err(e) => return Err(e.into()),
-            }
-        }
         let mut buf = [0u8; CANFD_MTU];
-        let (n, ts, drops) = {
-            let mut iov = [IoSliceMut::new(&mut buf)];
-            let msg = match nsock::recvmsg::<()>(
-                self.sock.as_raw_fd(),
-                &mut iov,
-                Some(&mut self.cmsg),
-                MsgFlags::empty(),
-            ) {
-                Ok(m) => m,
-                Err(Errno::EAGAIN) | Err(Errno::EINTR) => return Ok(None),
-                Err(e) => return Err(e.into()),
-            };
-            let mut ts = None;
-            let mut drops = None;
-            if let Ok(cmsgs) = msg.cmsgs() {
-                for c in cmsgs {
-                    match c {
-                        ControlMessageOwned::ScmTimestampns(t) if !self.hw => {
-                            ts = Some(t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64);
-                        }
-                        ControlMessageOwned::ScmTimestampsns(t) if self.hw => {
-                            let h = t.hw_raw;
-                            if h.tv_sec() != 0 || h.tv_nsec() != 0 {
-                                ts = Some(h.tv_sec() as u64 * 1_000_000_000 + h.tv_nsec() as u64);
-                            }
-                        }
-                        ControlMessageOwned::RxqOvfl(d) => drops = Some(d),
-                        _ => {}
-                    }
+        // Try at once (a busy bus needs no poll); wait only when nothing is queued.
+        let (n, ts, drops) = match self.recv_raw(&mut buf, timeout.is_some())? {
+            Some(got) => got,
+            None => {
+                let Some(t) = timeout else { return Ok(None) };
+                let mut fds = [PollFd::new(self.sock.as_fd(), PollFlags::POLLIN)];
+                let ms = PollTimeout::try_from(t.as_millis().min(i32::MAX as u128) as i32)
+                    .unwrap_or(PollTimeout::MAX);
+                match poll(&mut fds, ms) {
+                    Ok(0) | Err(Errno::EINTR) => return Ok(None),
+                    Ok(_) => {}
+                    Err(e) => return Err(e.into()),
+                }
+                match self.recv_raw(&mut buf, true)? {
+                    Some(got) => got,
+                    None => return Ok(None),
                 }
             }
-            (msg.bytes, ts, drops)
         };
+        self.received(&buf, n, ts, drops).map(Some)
+    }
+
+    /// A frame already queued, without waiting (`Ok(None)` when the queue is empty).
+    /// After a down interface was reported, this still returns the frames received before.
+    pub fn try_recv(&mut self) -> io::Result<Option<Received>> {
+        let mut buf = [0u8; CANFD_MTU];
+        match self.recv_raw(&mut buf, true)? {
+            Some((n, ts, drops)) => self.received(&buf, n, ts, drops).map(Some),
+            None => Ok(None),
+        }
+    }
+
+    fn received(
+        &self,
+        buf: &[u8; CANFD_MTU],
+        n: usize,
+        ts: Option<u64>,
+        drops: Option<u32>,
+    ) -> io::Result<Received> {
         let frame = decode(&buf[..n.min(CANFD_MTU)])?;
-        let t_ns = ts.unwrap_or_else(now_ns);
-        Ok(Some(Received {
+        Ok(Received {
             record: Record {
-                t_ns,
+                t_ns: ts.unwrap_or_else(now_ns),
                 channel: self.name.clone(),
                 frame,
                 dir: None,
             },
             drops,
-        }))
+        })
+    }
+
+    /// One `recvmsg` (non-blocking with `dontwait`): bytes, timestamp, drop counter;
+    /// `None` when nothing was queued.
+    fn recv_raw(
+        &mut self,
+        buf: &mut [u8; CANFD_MTU],
+        dontwait: bool,
+    ) -> io::Result<Option<RawRecv>> {
+        let mut iov = [IoSliceMut::new(buf)];
+        let flags = if dontwait {
+            MsgFlags::MSG_DONTWAIT
+        } else {
+            MsgFlags::empty()
+        };
+        let msg = match nsock::recvmsg::<()>(
+            self.sock.as_raw_fd(),
+            &mut iov,
+            Some(&mut self.cmsg),
+            flags,
+        ) {
+            Ok(m) => m,
+            Err(Errno::EAGAIN) | Err(Errno::EINTR) => return Ok(None),
+            Err(e) => return Err(e.into()),
+        };
+        let mut ts = None;
+        let mut drops = None;
+        if let Ok(cmsgs) = msg.cmsgs() {
+            for c in cmsgs {
+                match c {
+                    ControlMessageOwned::ScmTimestampns(t) if !self.hw => {
+                        ts = Some(t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64);
+                    }
+                    ControlMessageOwned::ScmTimestampsns(t) if self.hw => {
+                        let h = t.hw_raw;
+                        if h.tv_sec() != 0 || h.tv_nsec() != 0 {
+                            ts = Some(h.tv_sec() as u64 * 1_000_000_000 + h.tv_nsec() as u64);
+                        }
+                    }
+                    ControlMessageOwned::RxqOvfl(d) => drops = Some(d),
+                    _ => {}
+                }
+            }
+        }
+        Ok(Some((msg.bytes, ts, drops)))
     }
 
     /// Send one frame. A full transmit queue (`ENOBUFS`, `EAGAIN`) is waited out with

@@ -109,15 +109,8 @@ if [ -z "$SAMPLE" ]; then
 fi
 if [ -n "$SAMPLE" ]; then
     cp "$SAMPLE" "$DATA/sample.log"
-else
-    # No sample log in this tree yet: a synthetic one, 1000 frames at 1 ms with ±0.3 ms jitter.
-    awk 'BEGIN { srand(7); t = 1700000000000000;
-        for (i = 0; i < 1000; i++) {
-            t += 1000 + int(rand() * 600) - 300;
-            printf "(%d.%06d) can0 %03X#%02X%02X%02X%02X%02X%02X%02X%02X\n", t / 1000000, t % 1000000,
-                (i % 3 == 0) ? 835 : ((i % 3 == 1) ? 1472 : 291),
-                i % 256, int(i / 256), 1, 2, 3, 4, 5, i % 7 }
-    }' >"$DATA/sample.log"
+elif ! "$BIN" simulate --surface dry-asphalt --seed 1 --duration 20 -o "$DATA/sample.log" 2>/dev/null; then
+    die "no sample log: none in sample_logs/ and canekf simulate failed"
 fi
 [ -d "$ROOT/dbc" ] && cp -r "$ROOT/dbc" "$DATA/dbc"
 
@@ -284,10 +277,12 @@ chmod +x "$R/init"
 # on the guest's first cmpxchg16b); CANEKF_VM_KVM=1 opts in.
 ACCEL=(-accel tcg)
 [ "${CANEKF_VM_KVM:-0}" = 1 ] && ACCEL=(-accel kvm)
+[ -n "${CANEKF_VM_ICOUNT:-}" ] && ACCEL+=(-icount "$CANEKF_VM_ICOUNT")
 # The timing checks measure scheduling in the guest: as root, give the VM priority over
 # builds running beside it (a 1-vCPU TCG guest stalls whenever the host preempts it).
 NICE=
 [ "$(id -u)" = 0 ] && NICE="nice -n -10"
+log "host load average before: $(cut -d' ' -f1-3 /proc/loadavg)"
 log "booting $KVER in qemu ($(basename "$KERNEL"), initramfs $(du -h "$WORK/initramfs.cpio" | cut -f1))"
 set +e
 timeout "${CANEKF_VM_TIMEOUT:-300}" $NICE qemu-system-x86_64 "${ACCEL[@]}" -m 512 -smp 1 -nographic -no-reboot \
@@ -295,5 +290,6 @@ timeout "${CANEKF_VM_TIMEOUT:-300}" $NICE qemu-system-x86_64 "${ACCEL[@]}" -m 51
     -append 'console=ttyS0 quiet panic=-1' </dev/null >"$WORK/console.log" 2>&1
 rc=$?
 set -e
+log "host load average after: $(cut -d' ' -f1-3 /proc/loadavg)"
 [ $rc = 124 ] && log "the VM timed out after ${CANEKF_VM_TIMEOUT:-300} s"
 summarize "$WORK/console.log" && exit 0 || exit 1
