@@ -620,6 +620,39 @@ mod tests {
     }
 
     #[test]
+    fn a_full_queue_is_waited_out_not_fatal() {
+        let (a, b) = UnixDatagram::pair().unwrap();
+        // Non-blocking, so that a full queue shows up as EAGAIN, as ENOBUFS does on CAN.
+        a.set_nonblocking(true).unwrap();
+        let mut tx = CanIface::from_fd(OwnedFd::from(a), "vcan0");
+        let mut rx = CanIface::from_fd(OwnedFd::from(b), "vcan0");
+        let n = 2000u32;
+        let reader = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(50));
+            let mut got = Vec::new();
+            while got.len() < n as usize {
+                match rx.recv(Some(Duration::from_secs(2))).unwrap() {
+                    Some(r) => got.push(r.record.frame),
+                    None => break,
+                }
+            }
+            got
+        });
+        for i in 0..n {
+            tx.send(&Frame::classic(i & 0x7FF, false, &i.to_le_bytes()))
+                .unwrap();
+        }
+        let got = reader.join().unwrap();
+        assert_eq!(got.len(), n as usize, "no frame lost");
+        assert!(
+            got.iter()
+                .enumerate()
+                .all(|(i, f)| f.data() == (i as u32).to_le_bytes())
+        );
+        assert!(tx.enobufs_waits > 0, "the queue was full at least once");
+    }
+
+    #[test]
     fn id_lists_parse_like_candump_ids() {
         let f = IdFilter::parse_list("0AA,224, 18FEF100,00000123,7F0:7F0").unwrap();
         assert_eq!(f[0], IdFilter::exact(0xAA, false));

@@ -286,10 +286,14 @@ check_sigint() {
 }
 
 # ------------------------------------------------------------------ figure: highest rate
+# The sample log replayed 4 times at rising speed while the monitor runs with the kernel's
+# default receive buffer (--rcvbuf 0, so that a backlog shows up as drops quickly); the
+# highest offered rate without a kernel drop is what the monitor keeps up with.
 figure_max_rate() {
     log=$DATA/sample.log
     logif=$(awk '/^\(/ { print $2; exit }' "$log")
-    for speed in 4 16 64; do
+    best=0
+    for speed in 2 4 8 16 32 64; do
         start_monitor rate --rcvbuf 0
         "$CANEKF" replay "$log" --map "$logif=$IFACE" --speed $speed --loop 4 2>"$T/rate-replay.err"
         sleep 0.5
@@ -297,9 +301,11 @@ figure_max_rate() {
         frames=$(sed -n 's/^  frames \([0-9]*\) .*/\1/p' "$T/rate.err" | tail -n 1)
         drops=$(sed -n 's/.*kernel drops \([0-9]*\).*/\1/p' "$T/rate.err" | tail -n 1)
         sent=$(sed -n 's/.*: \([0-9]*\) frames sent from .* in \([0-9.]*\) s.*/\1 \2/p' "$T/rate-replay.err")
-        rate=$(echo "$sent" | awk '{ if ($2 > 0) printf "%.0f", $1 / $2 }')
-        figure monitor_rate "replay --speed $speed: $rate frames/s offered, monitor received $frames, kernel drops $drops (default rcvbuf)"
+        rate=$(echo "$sent" | awk '{ if ($2 > 0) printf "%.0f", $1 / $2; else print 0 }')
+        info "monitor at replay --speed $speed: $rate frames/s offered, received $frames, kernel drops $drops"
+        if [ "${drops:-1}" = 0 ]; then best=$rate; else break; fi
     done
+    figure monitor_max_rate "$best frames/s without a kernel drop (sample log at rising --speed, default rcvbuf)"
 }
 
 info "checks start: $(date -u +%H:%M:%S), sample log $(wc -l <"$DATA/sample.log") lines, clocksource $(cat /sys/devices/system/clocksource/clocksource0/current_clocksource 2>/dev/null)"
