@@ -185,12 +185,18 @@ check_monitor() {
     estimate_ref
     want_rows=$(rows_of "$T/est.csv") want_mass=$(mass_of "$T/est.csv")
     start_monitor mon1
+    # candump on the same bus at the same time, as the CPU yardstick.
+    candump -L "$IFACE" >/dev/null &
+    peer=$!
+    sleep 0.3
     t0=$(cut -d' ' -f1 /proc/uptime)
-    c0=$(cpu_ticks "$mon")
+    c0=$(cpu_ticks "$mon") p0=$(cpu_ticks "$peer")
     canplayer -I "$log" "$IFACE=$logif"
     sleep 0.3
-    c1=$(cpu_ticks "$mon")
+    c1=$(cpu_ticks "$mon") p1=$(cpu_ticks "$peer")
     t1=$(cut -d' ' -f1 /proc/uptime)
+    kill "$peer"
+    wait "$peer" 2>/dev/null
     stop_monitor
     got_rows=$(rows_of "$T/mon1.csv") got_mass=$(mass_of "$T/mon1.csv")
     if [ "$mon_rc" = 0 ] && [ "$got_rows" = "$want_rows" ] && close_to "$got_mass" "$want_mass" 0.005; then
@@ -201,7 +207,7 @@ check_monitor() {
     n=$(grep -c '^(' "$log")
     span=$(awk '/^\(/ { ts = substr($1, 2, length($1) - 2); if (!f) { f = ts } l = ts } END { printf "%.3f", l - f }' "$log")
     if true; then
-        figure monitor_cpu "$(awk -v c="$((c1 - c0))" -v t0="$t0" -v t1="$t1" -v n="$n" -v s="$span" 'BEGIN { w = t1 - t0; printf "%.1f%% of one vCPU at %.0f frames/s (%d CPU ticks of 10 ms over %.2f s wall)", 100 * c * 0.01 / w, n / s, c, w }')"
+        figure monitor_cpu "$(awk -v c="$((c1 - c0))" -v p="$((p1 - p0))" -v t0="$t0" -v t1="$t1" -v n="$n" -v s="$span" 'BEGIN { w = t1 - t0; printf "%.1f%% of one vCPU at %.0f frames/s (%d CPU ticks of 10 ms over %.2f s wall); candump -L on the same bus: %.1f%%", 100 * c * 0.01 / w, n / s, c, w, 100 * p * 0.01 / w }')"
     fi
 }
 

@@ -136,7 +136,7 @@ summarize() {
     local fails passes
     fails=$(grep -c '^@@CHECK [^ ]* FAIL' "$WORK/markers" || true)
     passes=$(grep -c '^@@CHECK [^ ]* PASS' "$WORK/markers" || true)
-    echo "vcan system test: $passes passed, $fails failed"
+    echo "vcan: $passes passed, $fails failed"
     if ! grep -q '^@@DONE' "$WORK/markers"; then
         log "the checks did not finish (no @@DONE marker); console output follows"
         tail -n 60 "$out" >&2
