@@ -1,10 +1,10 @@
 //! The stages after the source, shared by `estimate` (files) and `monitor` (live):
 //! records → [`Decoder`] → [`Measurement`]s → [`Estimator`] → [`TrackSink`]s.
 
-use crate::dbc::units::{self, Conversion, Quantity};
+use crate::dbc::units::{Conversion, Quantity};
 use crate::dbc::{Database, SignalHandle};
 use crate::ekf::{Estimate, Estimator, MeasKind, Measurement};
-use crate::error::{Error, LineError, Result};
+use crate::error::{Error, Result};
 use crate::frame::{FrameKind, Record};
 use crate::track::TrackSink;
 use std::collections::HashMap;
@@ -54,18 +54,10 @@ impl Decoder {
                         q: Quantity,
                         kind: MeasKind,
                         unit_override: Option<&String>,
-                        flag: &str,
                         gain: f64|
          -> Result<()> {
             let handle = db.signal(name)?;
-            let unit = unit_override
-                .map(String::as_str)
-                .unwrap_or_else(|| db.unit(handle));
-            let c = units::to_si(unit, q, wheel_radius).map_err(|e| {
-                Error::input(format!(
-                    "signal {name}: {e} (override the unit with {flag})"
-                ))
-            })?;
+            let c = db.si_conversion(handle, q, wheel_radius, unit_override.map(String::as_str))?;
             let conv = Conversion {
                 factor: c.factor * gain,
                 offset: c.offset * gain,
@@ -81,7 +73,6 @@ impl Decoder {
             Quantity::WheelSpeed,
             MeasKind::WheelSpeed,
             spec.wheel_speed_unit.as_ref(),
-            "--wheel-speed-unit",
             1.0,
         )?;
         match (&spec.brake_pressure, &spec.brake_torque) {
@@ -95,7 +86,6 @@ impl Decoder {
                 Quantity::Pressure,
                 MeasKind::BrakeTorque,
                 spec.brake_unit.as_ref(),
-                "--brake-unit",
                 brake_gain,
             )?,
             (None, Some(t)) => bind(
@@ -103,7 +93,6 @@ impl Decoder {
                 Quantity::Torque,
                 MeasKind::BrakeTorque,
                 spec.brake_unit.as_ref(),
-                "--brake-unit",
                 1.0,
             )?,
             (None, None) => {
@@ -118,7 +107,6 @@ impl Decoder {
                 Quantity::Speed,
                 MeasKind::VehicleSpeed,
                 spec.vehicle_speed_unit.as_ref(),
-                "--vehicle-speed-unit",
                 1.0,
             )?;
         }
@@ -128,7 +116,6 @@ impl Decoder {
                 Quantity::Accel,
                 MeasKind::Accel,
                 spec.accel_unit.as_ref(),
-                "--accel-unit",
                 1.0,
             )?;
         }
@@ -167,12 +154,10 @@ impl Decoder {
 /// Counters of one run, for the summary.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Stats {
-    /// Frames read from the source.
+    /// Frames given to the pipeline.
     pub frames_read: u64,
     /// Frames of the bound messages (decoded into measurements).
     pub frames_decoded: u64,
-    /// Lines the reader rejected.
-    pub lines_rejected: u64,
     /// Measurements given to the estimator.
     pub measurements: u64,
     /// Track rows written.
@@ -189,10 +174,6 @@ pub struct Pipeline<'a> {
     pub stats: Stats,
     /// The last estimate produced.
     pub last: Option<Estimate>,
-    /// Rejected lines shown on stderr before only counting them.
-    pub show_rejected: u64,
-    /// Stop at the first rejected line.
-    pub strict: bool,
     last_t: f64,
     buf: Vec<Measurement>,
 }
@@ -205,28 +186,8 @@ impl<'a> Pipeline<'a> {
             sinks: Vec::new(),
             stats: Stats::default(),
             last: None,
-            show_rejected: 5,
-            strict: false,
             last_t: f64::NEG_INFINITY,
             buf: Vec::new(),
-        }
-    }
-
-    /// Feed one item of a reader. A rejected line is counted (and shown while fewer than
-    /// `show_rejected` were), or returned as an error with `strict`.
-    pub fn push(&mut self, item: std::result::Result<Record, LineError>) -> Result<()> {
-        match item {
-            Ok(rec) => self.record(&rec),
-            Err(e) => {
-                self.stats.lines_rejected += 1;
-                if self.strict {
-                    return Err(Error::Line(e));
-                }
-                if self.stats.lines_rejected <= self.show_rejected {
-                    eprintln!("canekf: warning: {e}");
-                }
-                Ok(())
-            }
         }
     }
 

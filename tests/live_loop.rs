@@ -5,17 +5,16 @@
 
 mod common;
 
+use canekf::cli::{Cli, Command};
 use canekf::commands::estimate;
-use canekf::dbc::Database;
 use canekf::frame::{Frame, FrameKind, Record};
 use canekf::live::monitor::{self, Ending, LoopOptions, SocketSource};
 use canekf::live::replay::{Monotonic, Replayer, Schedule, Target};
 use canekf::live::socket::CanIface;
 use canekf::logfmt::{self, Format, Input, InputArgs};
-use canekf::pipeline::{Decoder, Pipeline, SignalSpec};
-use canekf::surface::Surface;
+use canekf::pipeline::{Decoder, Pipeline};
 use canekf::track::csv::CsvTrack;
-use canekf::vehicle::Vehicle;
+use clap::Parser;
 use common::{canekf, read_csv, run_ok};
 use std::collections::HashMap;
 use std::os::fd::OwnedFd;
@@ -24,24 +23,21 @@ use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+/// The pipeline `canekf estimate LOG` builds with its default flags.
 fn pipeline<'a>() -> Pipeline<'a> {
-    let vehicle = Vehicle::load(None).unwrap();
-    let spec = SignalSpec {
-        wheel_speed: "WheelSpeeds.WheelSpeed_FL".into(),
-        brake_pressure: Some("Brake.BrakePressure".into()),
-        ..SignalSpec::default()
+    let cli = Cli::try_parse_from(["canekf", "estimate", "x.log"]).unwrap();
+    let Command::Estimate(a) = cli.command else {
+        unreachable!()
     };
+    let vehicle = a.vehicle().unwrap();
     let decoder = Decoder::new(
-        Database::bundled(),
-        &spec,
+        a.database().unwrap(),
+        &a.signal_spec(),
         vehicle.brake_gain_nm_per_bar,
         vehicle.wheel_radius_m,
     )
     .unwrap();
-    Pipeline::new(
-        decoder,
-        estimate::make_estimator(&vehicle, Surface::DryAsphalt).unwrap(),
-    )
+    Pipeline::new(decoder, estimate::make_estimator(&a, &vehicle).unwrap())
 }
 
 fn simulate(dir: &Path) -> std::path::PathBuf {

@@ -1,9 +1,12 @@
 //! `canekf estimate LOG`: read a log, decode it with a DBC, run the estimator, write the track.
 
-use crate::dbc::Database;
-use crate::ekf::Estimator;
+use crate::commands::validate::FilterKind;
+use crate::dbc::{Database, DbcArgs};
+use crate::ekf::bank::{BankConfig, BankFilter};
+use crate::ekf::paper::{PaperConfig, PaperFilter};
+use crate::ekf::{BrakeEvent, Estimator, Summary};
 use crate::error::{Error, Result};
-use crate::logfmt::{self, Format};
+use crate::logfmt::{Input, InputArgs, ReadStats};
 use crate::pipeline::{Decoder, Pipeline, SignalSpec, Stats};
 use crate::surface::Surface;
 use crate::track::csv::CsvTrack;
@@ -33,12 +36,10 @@ Vehicle file (TOML, SI keys; every key optional). The compiled-in defaults:
 pub struct Args {
     /// CAN log: candump (.log) or Vector ASC (.asc); `-` reads standard input.
     pub log: String,
-    /// Log format, overriding the file suffix.
-    #[arg(long, value_enum)]
-    pub format: Option<Format>,
-    /// DBC file (default: the bundled dbc/canekf.dbc).
-    #[arg(long)]
-    pub dbc: Option<PathBuf>,
+    #[command(flatten)]
+    pub input: InputArgs,
+    #[command(flatten)]
+    pub dbc: DbcArgs,
     /// Vehicle file (TOML) with the wheel radius, inertia, brake gain and mass prior.
     #[arg(long)]
     pub vehicle: Option<PathBuf>,
@@ -64,24 +65,33 @@ pub struct Args {
     /// Unit of the wheel-speed signal, overriding the DBC (rad/s, rpm, km/h, m/s, mph).
     #[arg(long)]
     pub wheel_speed_unit: Option<String>,
-    /// Unit of the brake signal, overriding the DBC (bar, kPa, MPa, psi, Pa; N.m).
+    /// Unit of the brake signal, overriding the DBC (pressure: bar, kPa, MPa, psi, Pa;
+    /// torque: N.m, Nm, kNm).
     #[arg(long)]
     pub brake_unit: Option<String>,
-    /// Unit of the vehicle-speed signal, overriding the DBC.
+    /// Unit of the vehicle-speed signal, overriding the DBC (m/s, km/h, mph).
     #[arg(long)]
     pub vehicle_speed_unit: Option<String>,
     /// Unit of the acceleration signal, overriding the DBC (m/s^2, g).
     #[arg(long)]
     pub accel_unit: Option<String>,
-    /// Road surface the filter assumes.
-    #[arg(long, value_enum, default_value = "dry-asphalt")]
-    pub surface: Surface,
+    /// Estimator: the multiple-model bank finds the road class itself; the paper's 5-state
+    /// filter (corrected) must be told the road with --surface.
+    #[arg(long, value_enum, default_value = "bank")]
+    pub filter: FilterKind,
+    /// Road surface the paper filter assumes (only with --filter paper).
+    #[arg(long, value_enum)]
+    pub surface: Option<Surface>,
+    /// Let the road class change within a stop (interacting multiple model; bank only).
+    #[arg(long)]
+    pub surface_changes: bool,
+    /// Write a JSON summary: final mass ± σ, road class, braking events, NIS statistics,
+    /// frame counts, wall time.
+    #[arg(long, value_name = "FILE.json")]
+    pub summary: Option<PathBuf>,
     /// Output track CSV (`-` = standard output).
     #[arg(short, long, default_value = "-")]
     pub output: String,
-    /// Stop at the first malformed log line (exit code 2).
-    #[arg(long)]
-    pub strict: bool,
     /// No progress bar and no summary.
     #[arg(short, long)]
     pub quiet: bool,
@@ -121,20 +131,39 @@ impl Args {
 
     /// The database: `--dbc` or the bundled one.
     pub fn database(&self) -> Result<Database> {
-        match &self.dbc {
-            Some(p) => Database::load(p),
-            None => Ok(Database::bundled()),
-        }
+        self.dbc.load()
     }
 }
 
 /// Build the estimator the arguments ask for.
-pub fn make_estimator(vehicle: &Vehicle, surface: Surface) -> Result<Box<dyn Estimator>> {
-    Ok(Box::new(crate::ekf::paper::PaperFilter::new(
-        vehicle,
-        surface,
-        &crate::ekf::paper::PaperConfig::default(),
-    )))
+pub fn make_estimator(a: &Args, vehicle: &Vehicle) -> Result<Box<dyn Estimator>> {
+    match (a.filter, a.surface) {
+        (FilterKind::Paper, Some(surface)) => {
+            if a.surface_changes {
+                return Err(Error::input(
+                    "--surface-changes needs the bank filter (--filter bank)",
+                ));
+            }
+            Ok(Box::new(PaperFilter::new(
+                vehicle,
+                surface,
+                &PaperConfig::default(),
+            )))
+        }
+        (FilterKind::Paper, None) => Err(Error::input(
+            "--filter paper needs the road: --surface dry-asphalt|wet-asphalt|cobblestone|snow",
+        )),
+        (FilterKind::Bank, Some(_)) => Err(Error::input(
+            "--surface is for --filter paper; the bank filter finds the road class itself",
+        )),
+        (FilterKind::Bank, None) => Ok(Box::new(BankFilter::new(
+            vehicle,
+            &BankConfig {
+                imm: a.surface_changes,
+                ..BankConfig::default()
+            },
+        ))),
+    }
 }
 
 pub fn run(a: &Args) -> Result<()> {
@@ -145,81 +174,160 @@ pub fn run(a: &Args) -> Result<()> {
         vehicle.brake_gain_nm_per_bar,
         vehicle.wheel_radius_m,
     )?;
-    let estimator = make_estimator(&vehicle, a.surface)?;
-    let mut reader = logfmt::open(&a.log, a.format)?;
+    let started = std::time::Instant::now();
+    let estimator = make_estimator(a, &vehicle)?;
+    let mut input = Input::open(&a.log, &a.input)?.with_progress(!a.quiet);
     let mut pipe = Pipeline::new(decoder, estimator);
-    pipe.strict = a.strict;
     pipe.sinks.push(Box::new(CsvTrack::create(&a.output)?));
+    // Create the summary file now, so that a bad path fails before the run.
+    let summary_file = match &a.summary {
+        Some(p) => Some(
+            std::fs::File::create(p)
+                .map_err(|e| Error::io(format!("creating {}", p.display()), e))?,
+        ),
+        None => None,
+    };
 
-    let bar = progress_bar(a.quiet, reader.total_bytes());
-    let mut n = 0u64;
     let result = (|| -> Result<()> {
-        while let Some(item) = reader.next() {
-            pipe.push(item)?;
-            n += 1;
-            if n.is_multiple_of(8192) {
-                bar.set_position(reader.bytes_read());
-            }
+        while let Some(rec) = input.next_record()? {
+            pipe.record(&rec)?;
         }
         Ok(())
     })();
-    bar.finish_and_clear();
     // Whatever happened, keep what was written.
     let fin = pipe.finish();
     result?;
     fin?;
+    let read = input.finish()?;
     if pipe.stats.frames_decoded == 0 {
         return Err(Error::input(format!(
             "{}: no frame of the wheel-speed or brake messages found ({} frames read)",
-            a.log, pipe.stats.frames_read
+            a.log, read.frames
         )));
     }
+    let fs = pipe.estimator.summary();
+    if let (Some(f), Some(p)) = (summary_file, &a.summary) {
+        let json = summary_json(a, &read, &pipe.stats, &fs, started.elapsed().as_secs_f64());
+        serde_json::to_writer_pretty(std::io::BufWriter::new(f), &json)
+            .map_err(|e| Error::other(format!("writing {}: {e}", p.display())))?;
+    }
     if !a.quiet {
-        print_summary(a, &pipe.stats, pipe.last.as_ref());
+        print_summary(a, &read, &pipe.stats, &fs, pipe.last.as_ref());
     }
     Ok(())
 }
 
-/// A byte-progress bar on a terminal; hidden in pipes and with `--quiet`.
-pub fn progress_bar(quiet: bool, total: Option<u64>) -> indicatif::ProgressBar {
-    if quiet {
-        return indicatif::ProgressBar::hidden();
-    }
-    match total {
-        Some(n) => {
-            let pb = indicatif::ProgressBar::new(n);
-            if let Ok(style) = indicatif::ProgressStyle::with_template(
-                "{wide_bar} {bytes}/{total_bytes} {bytes_per_sec} eta {eta}",
-            ) {
-                pb.set_style(style);
-            }
-            pb
-        }
-        None => indicatif::ProgressBar::new_spinner(),
-    }
+fn event_json(e: &BrakeEvent) -> serde_json::Value {
+    serde_json::json!({
+        "start": e.start,
+        "end": e.end,
+        "v_start": e.v_start,
+        "v_end": e.v_end,
+        "surface": e.surface.name(),
+        "p_surface": e.p_surface,
+        "peak_mu": e.peak_mu,
+        "mass": e.mass,
+        "mass_sd": e.mass_sd,
+        "health": if e.healthy { "ok" } else { "not-converged" },
+    })
 }
 
-fn print_summary(a: &Args, s: &Stats, last: Option<&crate::ekf::Estimate>) {
-    eprintln!("canekf estimate: {} (surface {})", a.log, a.surface);
+/// The `--summary` JSON document.
+fn summary_json(a: &Args, r: &ReadStats, s: &Stats, f: &Summary, wall_s: f64) -> serde_json::Value {
+    let p: serde_json::Map<String, serde_json::Value> = Surface::ALL
+        .iter()
+        .zip(f.p_surface)
+        .map(|(k, v)| (k.name().to_string(), serde_json::json!(v)))
+        .collect();
+    serde_json::json!({
+        "log": a.log,
+        "filter": match a.filter { FilterKind::Bank => "bank", FilterKind::Paper => "paper" },
+        "mass": f.mass,
+        "mass_sd": f.mass_sd,
+        "surface": f.surface.map(|x| x.name()),
+        "p_surface": p,
+        "health": if f.healthy { "ok" } else { "not-converged" },
+        "unhealthy_fraction": f.unhealthy_fraction,
+        "nis_mean": f.nis_mean,
+        "wheel_updates": f.wheel_updates,
+        "measurements_rejected": f.rejected,
+        "events": f.events.iter().map(event_json).collect::<Vec<_>>(),
+        "frames_read": r.frames,
+        "frames_decoded": s.frames_decoded,
+        "lines_rejected": r.rejected,
+        "track_rows": s.rows,
+        "wall_time_s": wall_s,
+    })
+}
+
+fn print_summary(
+    a: &Args,
+    r: &ReadStats,
+    s: &Stats,
+    f: &Summary,
+    last: Option<&crate::ekf::Estimate>,
+) {
+    eprintln!(
+        "canekf estimate: {} ({} filter)",
+        a.log,
+        pipe_filter_name(a)
+    );
     if let Some(e) = last {
-        eprintln!("  final mass      {:.1} ± {:.1} kg (1σ)", e.mass, e.mass_sd);
+        eprintln!("  final mass      {:.1} ± {:.1} kg (1σ)", f.mass, f.mass_sd);
+        if let Some(k) = f.surface {
+            let i = Surface::ALL.iter().position(|x| *x == k).unwrap_or(0);
+            eprintln!("  road class      {k} (p = {:.3})", f.p_surface[i]);
+        }
         eprintln!(
-            "  final state     t {:.3} s, v {:.2} m/s, slip {:.3}, mu {:.3}{}",
-            e.t,
-            e.v,
-            e.slip,
-            e.mu,
-            if e.healthy { "" } else { "  (NOT CONVERGED)" }
+            "  final state     t {:.3} s, v {:.2} m/s, slip {:.3}, mu {:.3}",
+            e.t, e.v, e.slip, e.mu
         );
+        eprintln!(
+            "  health          {} (NIS mean {:.2}, {:.1}% of updates flagged)",
+            if f.healthy { "ok" } else { "NOT CONVERGED" },
+            f.nis_mean,
+            100.0 * f.unhealthy_fraction
+        );
+    }
+    if !f.events.is_empty() {
+        eprintln!("  braking events:");
+        eprintln!(
+            "    {:>9} {:>9} {:>13}  {:<12} {:>6} {:>7} {:>16}",
+            "start s", "end s", "v m/s", "road", "p", "peak μ", "mass kg"
+        );
+        for e in &f.events {
+            eprintln!(
+                "    {:>9.3} {:>9.3} {:>6.2}→{:<6.2}  {:<12} {:>6.3} {:>7.3} {:>8.1} ± {:<5.1}{}",
+                e.start,
+                e.end,
+                e.v_start,
+                e.v_end,
+                e.surface.name(),
+                e.p_surface,
+                e.peak_mu,
+                e.mass,
+                e.mass_sd,
+                if e.healthy { "" } else { " not converged" }
+            );
+        }
     }
     eprintln!(
         "  frames read     {}\n  frames decoded  {}\n  lines rejected  {}\n  track rows      {}",
-        s.frames_read, s.frames_decoded, s.lines_rejected, s.rows
+        r.frames, s.frames_decoded, r.rejected, s.rows
     );
     if s.out_of_order > 0 {
         eprintln!(
             "  measurements dropped for running back in time: {}",
             s.out_of_order
         );
+    }
+}
+
+fn pipe_filter_name(a: &Args) -> String {
+    match (a.filter, a.surface) {
+        (FilterKind::Paper, Some(k)) => format!("paper, surface {k}"),
+        (FilterKind::Paper, None) => "paper".to_string(),
+        (FilterKind::Bank, _) if a.surface_changes => "bank, IMM".to_string(),
+        (FilterKind::Bank, _) => "bank".to_string(),
     }
 }

@@ -1,11 +1,13 @@
 //! One module per subcommand: each turns its arguments into a checked configuration and runs it.
 
 pub mod convert;
+pub mod decode;
 pub mod estimate;
 pub mod info;
 pub mod monitor;
 pub mod replay;
 pub mod simulate;
+pub mod validate;
 
 use crate::cli::{Cli, Command};
 use crate::error::Result;
@@ -15,8 +17,10 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Simulate(a) => simulate::run(&a),
         Command::Estimate(a) => estimate::run(&a),
+        Command::Decode(a) => decode::run(&a),
         Command::Convert(a) => convert::run(&a),
         Command::Info(a) => info::run(&a),
+        Command::Validate(a) => validate::run(&a),
         Command::Replay(a) => replay::run(&a),
         Command::Monitor(a) => monitor::run(&a),
     }

@@ -2,6 +2,8 @@
 //! standard input / a file in real time) through the same pipeline as `canekf estimate`.
 
 use crate::commands::estimate;
+use crate::commands::validate::FilterKind;
+use crate::dbc::DbcArgs;
 use crate::error::{Error, Result};
 use crate::live::monitor::{self, Ending, LoopOptions, ReaderSource, SocketSource, Source};
 use crate::live::socket::{IdFilter, OpenOptions, Timestamps};
@@ -64,9 +66,8 @@ pub struct Args {
     /// Record the raw frames to this candump log as they arrive.
     #[arg(long, value_name = "LOG")]
     pub record: Option<String>,
-    /// DBC file (default: the bundled dbc/canekf.dbc).
-    #[arg(long)]
-    pub dbc: Option<PathBuf>,
+    #[command(flatten)]
+    pub dbc: DbcArgs,
     /// Vehicle file (TOML), as for estimate.
     #[arg(long)]
     pub vehicle: Option<PathBuf>,
@@ -100,9 +101,16 @@ pub struct Args {
     /// Unit of the acceleration signal, overriding the DBC.
     #[arg(long)]
     pub accel_unit: Option<String>,
-    /// Road surface the filter assumes.
-    #[arg(long, value_enum, default_value = "dry-asphalt")]
-    pub surface: Surface,
+    /// Estimator, as for estimate: the multiple-model bank finds the road class itself; the
+    /// paper's 5-state filter must be told the road with --surface.
+    #[arg(long, value_enum, default_value = "bank")]
+    pub filter: FilterKind,
+    /// Road surface the paper filter assumes (only with --filter paper).
+    #[arg(long, value_enum)]
+    pub surface: Option<Surface>,
+    /// Let the road class change within a stop (bank only).
+    #[arg(long)]
+    pub surface_changes: bool,
     /// No status line and no summary.
     #[arg(short, long)]
     pub quiet: bool,
@@ -114,7 +122,10 @@ impl Args {
     fn as_estimate(&self) -> estimate::Args {
         estimate::Args {
             log: self.source.clone().unwrap_or_default(),
-            format: self.format,
+            input: InputArgs {
+                format: self.format,
+                ..InputArgs::default()
+            },
             dbc: self.dbc.clone(),
             vehicle: self.vehicle.clone(),
             mass: self.mass,
@@ -127,9 +138,11 @@ impl Args {
             brake_unit: self.brake_unit.clone(),
             vehicle_speed_unit: self.vehicle_speed_unit.clone(),
             accel_unit: self.accel_unit.clone(),
+            filter: self.filter,
             surface: self.surface,
+            surface_changes: self.surface_changes,
+            summary: None,
             output: self.output.clone().unwrap_or_else(|| "-".into()),
-            strict: false,
             quiet: self.quiet,
         }
     }
@@ -144,7 +157,7 @@ pub fn run(a: &Args) -> Result<()> {
         vehicle.brake_gain_nm_per_bar,
         vehicle.wheel_radius_m,
     )?;
-    let estimator = estimate::make_estimator(&vehicle, a.surface)?;
+    let estimator = estimate::make_estimator(&e, &vehicle)?;
     let filters = match &a.ids {
         Some(s) => IdFilter::parse_list(s).map_err(|e| Error::input(format!("--ids: {e}")))?,
         None => Vec::new(),

@@ -1,0 +1,1079 @@
+//! The multiple-model bank (`--filter bank`, the default): one EKF per road class, each with
+//! state x = [ω, v, s, m, b_a, T_b] — s a friction scale on that class's Burckhardt curve, b_a
+//! the accelerometer bias, T_b the brake torque (measured, smoothed by the filter) — run side by side on the same measurements. Class probabilities come
+//! from the innovation likelihoods (floored so that no model dies); with `imm` the models are
+//! mixed every step through a Markov switching matrix (roads that change within a stop).
+//!
+//! Measurements (each a sequential scalar update; all optional except ω): wheel speed ω,
+//! vehicle speed v_ref, longitudinal specific force a_x = −g s μ(λ) + b_a, and the brake torque
+//! (the input, carried as a random-walk state so that its sensor noise is filtered rather than
+//! integrated into ω). See docs/ESTIMATOR.md.
+
+use super::core::{CoreConfig, Ekf, Matrix, Model, NisMonitor, Row, Vector, floor_eigen};
+use super::paper::sanitize;
+use super::quarter::{G, slip};
+use super::{BrakeEvent, Estimate, Estimator, MeasKind, Measurement, Summary};
+use crate::surface::{Burckhardt, Surface};
+use crate::vehicle::Vehicle;
+
+const W: usize = 0;
+const V: usize = 1;
+const S: usize = 2;
+/// Index of the force coefficient κ = m·s (the mass is κ/s; see [`BankModel`]).
+const K_: usize = 3;
+/// Index of the mass in the physical coordinates [ω, v, s, m, b_a, T_b] of
+/// [`BankFilter::states`].
+const M: usize = 3;
+const B: usize = 4;
+const T: usize = 5;
+/// State dimension.
+pub const N: usize = 6;
+/// Number of road classes.
+const K: usize = 4;
+
+/// Tuning of the bank. Units: rad/s, m/s, m/s², kg, N·m, s.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BankConfig {
+    /// Measurement noise standard deviations (R = σ²).
+    pub omega_sd: f64,
+    pub vref_sd: f64,
+    pub ax_sd: f64,
+    /// Brake-torque noise σ_T and zero-order-hold error factor (see the paper filter).
+    pub tb_sd: f64,
+    pub tb_hold_factor: f64,
+    /// Relative standard deviation of the brake-torque calibration (k_b of the vehicle file).
+    /// The mass is collinear with the brake gain for any sensor set (m̂ ≈ m·k_file/k_true), so
+    /// this is added to the reported mass σ as a consider term: σ_m² += (m̂·σ_k)². 0 = the
+    /// torque is exact (tier A of the validation).
+    pub brake_gain_sd: f64,
+    /// Process noise spectral densities (unit²/s) of ω and v.
+    pub q_omega: f64,
+    pub q_v: f64,
+    /// Not braking, a wheel-speed NIS above this with the wheel faster than predicted re-pins
+    /// it to free rolling at the measured ω (a driven or accelerating wheel; a slower wheel
+    /// is more likely a brake onset whose torque sample has not arrived yet).
+    pub drive_nis: f64,
+    /// Friction-scale and mass random walks while braking (within a stop) and otherwise
+    /// (between stops: the road and the load may change).
+    pub q_s_stop: f64,
+    pub q_s_drive: f64,
+    pub q_m_stop: f64,
+    pub q_m_drive: f64,
+    /// Accelerometer-bias random walk.
+    pub q_bias: f64,
+    /// Brake-torque random walk ((N·m)²/s); torque jumps beyond 3·√2·σ_T between samples
+    /// are followed by inflating its variance (see docs/ESTIMATOR.md).
+    pub q_torque: f64,
+    /// Smoothing factor of the running mean of squared torque differences that adapts the
+    /// torque random walk (q_T = max(q_torque, (mean Δz² − 2σ_T²)/Δt)).
+    pub torque_alpha: f64,
+    /// Priors: friction scale N(1, s_sd²), bias N(0, bias_sd²), v₀ = rω₀ ± v0_sd.
+    pub s_sd: f64,
+    pub bias_sd: f64,
+    pub v0_sd: f64,
+    /// Slip denominator floor v_ε (m/s).
+    pub v_eps: f64,
+    /// No friction-scale or mass updates below this speed (m/s), with the wheel locked
+    /// (slip above `lock_slip`) or with the brake torque below `tb_gate` (N·m).
+    pub v_gate: f64,
+    pub tb_gate: f64,
+    pub lock_slip: f64,
+    /// Standstill below this speed (m/s).
+    pub v_standstill: f64,
+    /// A gap longer than this (s) re-initialises the motion states.
+    pub max_gap_s: f64,
+    /// Floor of each class probability.
+    pub p_floor: f64,
+    /// Weight of the class evidence in steady braking (no torque movement beyond noise).
+    pub quiet_weight: f64,
+    /// Torque variability (q_T above its floor, (N·m)²/s) that counts as excitation, and how
+    /// long excitation lasts after the torque last moved (s).
+    pub excitation_q: f64,
+    pub excitation_hold_s: f64,
+    /// Pool the innovation variance over the classes in the class likelihood.
+    pub pooled_likelihood: bool,
+    /// Interacting multiple model (Markov switching between classes) instead of a static bank.
+    pub imm: bool,
+    /// Mean sojourn time of a road class for the IMM (s): π_ii = 1 − Δt/τ.
+    pub sojourn_s: f64,
+    /// The reported class changes only when another class exceeds this probability.
+    pub map_hysteresis: f64,
+    /// Moving NIS window (samples) and its two-sided normal quantile.
+    pub nis_window: usize,
+    pub nis_z: f64,
+    /// Not converged when the slip stays above `beyond_peak_factor` × the most probable
+    /// curve's peak slip for longer than `beyond_peak_s` while braking (not locked).
+    pub beyond_peak_factor: f64,
+    pub beyond_peak_s: f64,
+    /// A braking event ends after the brake torque stays below `tb_gate` this long (s).
+    pub event_gap_s: f64,
+    pub core: CoreConfig,
+}
+
+impl BankConfig {
+    /// The defaults for an idealised simulation (tier A): the brake torque is exact.
+    pub fn tier_a() -> Self {
+        BankConfig {
+            brake_gain_sd: 0.0,
+            ..BankConfig::default()
+        }
+    }
+
+    /// Process-noise densities (ω, v, s, m, b_a, T_b) while braking or not.
+    pub fn q(&self, braking: bool) -> [f64; N] {
+        let (qs, qm) = if braking {
+            (self.q_s_stop, self.q_m_stop)
+        } else {
+            (self.q_s_drive, self.q_m_drive)
+        };
+        [self.q_omega, self.q_v, qs, qm, self.q_bias, self.q_torque]
+    }
+}
+
+impl Default for BankConfig {
+    fn default() -> Self {
+        BankConfig {
+            omega_sd: 0.2,
+            vref_sd: 0.1,
+            ax_sd: 0.05,
+            tb_sd: 5.0,
+            tb_hold_factor: 0.5,
+            brake_gain_sd: 0.02,
+            q_omega: 1e-3,
+            q_v: 1e-5,
+            drive_nis: 9.0,
+            q_s_stop: 1e-4_f64.powi(2),
+            q_s_drive: 0.05_f64.powi(2),
+            q_m_stop: 1e-6,
+            q_m_drive: 1.0,
+            q_bias: 1e-4_f64.powi(2),
+            q_torque: 1.0,
+            torque_alpha: 0.05,
+            s_sd: 0.1,
+            bias_sd: 0.3,
+            v0_sd: 0.5,
+            v_eps: 0.5,
+            v_gate: 3.0,
+            tb_gate: 20.0,
+            lock_slip: 0.9,
+            v_standstill: 0.3,
+            max_gap_s: 0.5,
+            p_floor: 1e-6,
+            pooled_likelihood: true,
+            quiet_weight: 0.1,
+            excitation_q: 100.0,
+            excitation_hold_s: 0.3,
+            imm: false,
+            sojourn_s: 10.0,
+            map_hysteresis: 0.9,
+            nis_window: 100,
+            nis_z: 2.576,
+            beyond_peak_factor: 1.25,
+            beyond_peak_s: 0.5,
+            event_gap_s: 0.3,
+            core: CoreConfig::default(),
+        }
+    }
+}
+
+/// The quarter-car model of one road class. Internal state [ω, v, s, κ, b_a, T_b] with the
+/// force coefficient κ = m·s in place of the mass: the wheel equation is linear in κ and the
+/// vehicle equation linear in s, which straightens the m–s ridge (m·s is what the wheel
+/// "weighs"; s alone is what the deceleration measures). The mass is reported as κ/s.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BankModel {
+    pub r: f64,
+    pub j: f64,
+    pub curve: Burckhardt,
+    pub v_eps: f64,
+    /// Process noise (ω, v, s, m, b_a, T_b) in force for the current interval.
+    pub q: [f64; N],
+    pub m_scale: f64,
+}
+
+fn row(v: [f64; N]) -> Row<N> {
+    Row::<N>::from_row_slice(&v)
+}
+
+/// Internal [ω, v, s, κ, b_a, T_b] → physical [ω, v, s, m, b_a, T_b], covariance by the
+/// Jacobian (m = κ/s).
+pub fn to_physical(x: &Vector<N>, p: &Matrix<N>) -> (Vector<N>, Matrix<N>) {
+    let (s, k) = (x[S], x[K_]);
+    let mut y = *x;
+    y[M] = k / s;
+    let mut j = Matrix::<N>::identity();
+    j[(M, S)] = -k / (s * s);
+    j[(M, K_)] = 1.0 / s;
+    (y, j * p * j.transpose())
+}
+
+/// Physical → internal (κ = m·s).
+pub fn from_physical(y: &Vector<N>, p: &Matrix<N>) -> (Vector<N>, Matrix<N>) {
+    let (s, m) = (y[S], y[M]);
+    let mut x = *y;
+    x[K_] = m * s;
+    let mut j = Matrix::<N>::identity();
+    j[(K_, S)] = m;
+    j[(K_, M)] = s;
+    (x, j * p * j.transpose())
+}
+
+impl BankModel {
+    fn slip(&self, x: &Vector<N>) -> (f64, f64, f64) {
+        slip(x[W].max(0.0), x[V].max(0.0), self.r, self.v_eps)
+    }
+
+    /// Whether the brake holds the wheel at rest: ω ≈ 0 and T_b ≥ r F_x.
+    fn locked(&self, x: &Vector<N>) -> bool {
+        let (lam, _, _) = self.slip(x);
+        x[W] <= 1e-9 && x[T].max(0.0) >= self.r * G * self.curve.mu(lam) * x[K_]
+    }
+
+    /// μ = s·μ_i(λ) and its gradient with respect to the state.
+    pub fn mu(&self, x: &Vector<N>) -> (f64, Row<N>) {
+        let (lam, lw, lv) = self.slip(x);
+        let mu0 = self.curve.mu(lam);
+        let d = x[S] * self.curve.dmu(lam);
+        (x[S] * mu0, row([d * lw, d * lv, mu0, 0.0, 0.0, 0.0]))
+    }
+}
+
+impl Model<N> for BankModel {
+    type Input = ();
+
+    fn f(&self, x: &Vector<N>, _: &()) -> Vector<N> {
+        let tb = x[T].max(0.0);
+        let (lam, _, _) = self.slip(x);
+        let mu0 = self.curve.mu(lam);
+        let wdot = if self.locked(x) {
+            0.0
+        } else {
+            (self.r * G * x[K_] * mu0 - tb) / self.j
+        };
+        let vdot = if x[V] <= 0.0 { 0.0 } else { -G * x[S] * mu0 };
+        Vector::<N>::from([wdot, vdot, 0.0, 0.0, 0.0, 0.0])
+    }
+
+    fn jacobian(&self, x: &Vector<N>, _: &()) -> Matrix<N> {
+        let mut a = Matrix::<N>::zeros();
+        let (lam, lw, lv) = self.slip(x);
+        let mu0 = self.curve.mu(lam);
+        let d0 = self.curve.dmu(lam);
+        let (_, dmu) = self.mu(x);
+        if !self.locked(x) {
+            let k = self.r * G / self.j;
+            a[(W, W)] = k * x[K_] * d0 * lw;
+            a[(W, V)] = k * x[K_] * d0 * lv;
+            a[(W, K_)] = k * mu0;
+            if x[T] > 0.0 {
+                a[(W, T)] = -1.0 / self.j;
+            }
+        }
+        if x[V] > 0.0 {
+            for c in 0..3 {
+                a[(V, c)] = -G * dmu[c];
+            }
+        }
+        a
+    }
+
+    /// `q` is given in physical coordinates (…, s, m, …); κ = m·s maps it through
+    /// ∂κ/∂(s, m) = (m, s).
+    fn q_c(&self, x: &Vector<N>) -> Matrix<N> {
+        let qp = Matrix::<N>::from_diagonal(&Vector::<N>::from(self.q));
+        let mut j = Matrix::<N>::identity();
+        j[(K_, S)] = x[K_] / x[S];
+        j[(K_, K_)] = x[S];
+        j * qp * j.transpose()
+    }
+
+    fn stiffness(&self, x: &Vector<N>, _: &()) -> f64 {
+        let (lam, lw, lv) = self.slip(x);
+        let d0 = self.curve.dmu(lam).abs();
+        self.r * G * x[K_].abs() * d0 * lw.abs() / self.j + G * x[S].abs() * d0 * lv.abs()
+    }
+
+    fn observe(&self, x: &Vector<N>, kind: MeasKind) -> Option<(f64, Row<N>)> {
+        let unit = |i: usize| {
+            let mut h = Row::<N>::zeros();
+            h[i] = 1.0;
+            h
+        };
+        match kind {
+            MeasKind::WheelSpeed => Some((x[W], unit(W))),
+            MeasKind::VehicleSpeed => Some((x[V], unit(V))),
+            MeasKind::BrakeTorque => Some((x[T], unit(T))),
+            MeasKind::Accel => {
+                // Specific force: −g s μ(λ) + b_a (independent of grade).
+                let (mu, dmu) = self.mu(x);
+                let moving = x[V] > 0.0;
+                let mut h = dmu * if moving { -G } else { 0.0 };
+                h[B] = 1.0;
+                Some((if moving { -G * mu } else { 0.0 } + x[B], h))
+            }
+        }
+    }
+
+    fn constrain(&self, x: &mut Vector<N>) {
+        x[W] = x[W].max(0.0);
+        x[V] = x[V].max(0.0);
+        x[S] = x[S].clamp(0.05, 2.0);
+        x[K_] = x[K_].max(0.0025 * self.m_scale);
+    }
+
+    fn scales(&self) -> Vector<N> {
+        Vector::<N>::from([1.0, 1.0, 0.01, self.m_scale, 0.01, 10.0])
+    }
+}
+
+/// One member of the bank.
+#[derive(Clone, Debug)]
+struct Member {
+    model: BankModel,
+    ekf: Ekf<N>,
+    /// log of the (unnormalised) class probability.
+    logp: f64,
+    /// NIS and innovation of the last ω update.
+    nis: f64,
+    innov: f64,
+}
+
+/// An open braking event.
+#[derive(Clone, Debug)]
+struct OpenEvent {
+    start: f64,
+    v_start: f64,
+    last_brake: f64,
+    peak_mu: f64,
+}
+
+/// The multiple-model bank over the four road classes.
+#[derive(Clone, Debug)]
+pub struct BankFilter {
+    cfg: BankConfig,
+    members: Vec<Member>,
+    r: f64,
+    m0: f64,
+    m0_sd: f64,
+    initialised: bool,
+    t: f64,
+    tb: f64,
+    tb_jump: f64,
+    t_tb: f64,
+    dz2: f64,
+    q_torque: f64,
+    excited_until: f64,
+    beyond_since: Option<f64>,
+    standstill: bool,
+    moving: usize,
+    map: usize,
+    monitor: NisMonitor,
+    wheel_updates: usize,
+    unhealthy: usize,
+    input_rejected: usize,
+    last: Option<Estimate>,
+    event: Option<OpenEvent>,
+    events: Vec<BrakeEvent>,
+}
+
+impl BankFilter {
+    /// A bank with the initial mass guess and prior σ from the vehicle file.
+    pub fn new(vehicle: &Vehicle, cfg: &BankConfig) -> Self {
+        let members = Surface::ALL
+            .iter()
+            .map(|s| {
+                let model = BankModel {
+                    r: vehicle.wheel_radius_m,
+                    j: vehicle.wheel_inertia_kg_m2,
+                    curve: s.burckhardt(),
+                    v_eps: cfg.v_eps,
+                    q: cfg.q(false),
+                    m_scale: vehicle.mass_kg,
+                };
+                Member {
+                    model,
+                    ekf: Ekf::new(Vector::<N>::zeros(), Matrix::<N>::identity(), cfg.core),
+                    logp: (1.0 / K as f64).ln(),
+                    nis: 1.0,
+                    innov: 0.0,
+                }
+            })
+            .collect();
+        BankFilter {
+            cfg: *cfg,
+            members,
+            r: vehicle.wheel_radius_m,
+            m0: vehicle.mass_kg,
+            m0_sd: vehicle.mass_sd_kg,
+            initialised: false,
+            t: f64::NAN,
+            tb: 0.0,
+            tb_jump: 0.0,
+            t_tb: f64::NAN,
+            dz2: 2.0 * cfg.tb_sd.powi(2),
+            q_torque: cfg.q_torque,
+            excited_until: f64::NEG_INFINITY,
+            beyond_since: None,
+            standstill: false,
+            moving: 0,
+            map: 0,
+            monitor: NisMonitor::new(cfg.nis_window, cfg.nis_z),
+            wheel_updates: 0,
+            unhealthy: 0,
+            input_rejected: 0,
+            last: None,
+            event: None,
+            events: Vec::new(),
+        }
+    }
+
+    /// Class probabilities in [`Surface::ALL`] order.
+    pub fn probabilities(&self) -> [f64; 4] {
+        let mx = self
+            .members
+            .iter()
+            .map(|m| m.logp)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let mut p = [0.0; 4];
+        let mut sum = 0.0;
+        for (i, m) in self.members.iter().enumerate() {
+            p[i] = (m.logp - mx).exp();
+            sum += p[i];
+        }
+        for v in p.iter_mut() {
+            *v /= sum;
+        }
+        p
+    }
+
+    /// The state and covariance of each class's filter in physical coordinates
+    /// [ω, v, s, m, b_a, T_b] (m = κ/s, covariance by the Jacobian).
+    pub fn states(&self) -> Vec<(Surface, Vector<N>, Matrix<N>)> {
+        Surface::ALL
+            .iter()
+            .zip(&self.members)
+            .map(|(s, m)| {
+                let (x, p) = to_physical(&m.ekf.x, &m.ekf.p);
+                (*s, x, p)
+            })
+            .collect()
+    }
+
+    /// NIS of each class's last wheel-speed update.
+    pub fn member_nis(&self) -> [f64; 4] {
+        let mut out = [0.0; 4];
+        for (o, m) in out.iter_mut().zip(&self.members) {
+            *o = m.nis;
+        }
+        out
+    }
+
+    /// Normalise the log-probabilities and apply the floor.
+    fn normalise(&mut self) {
+        let mut p = self.probabilities();
+        let floor = self.cfg.p_floor;
+        let mut sum = 0.0;
+        for v in p.iter_mut() {
+            if !v.is_finite() {
+                *v = floor;
+            }
+            *v = v.max(floor);
+            sum += *v;
+        }
+        for (m, v) in self.members.iter_mut().zip(p) {
+            m.logp = (v / sum).ln();
+        }
+    }
+
+    fn init(&mut self, omega: f64) {
+        let w = omega.max(0.0);
+        let cfg = self.cfg;
+        let keep = self.initialised;
+        for m in self.members.iter_mut() {
+            let (s, ps, mass, pm, b, pb) = if keep {
+                let (y, py) = to_physical(&m.ekf.x, &m.ekf.p);
+                (y[S], py[(S, S)], y[M], py[(M, M)], y[B], py[(B, B)])
+            } else {
+                (
+                    1.0,
+                    cfg.s_sd.powi(2),
+                    self.m0,
+                    self.m0_sd.powi(2),
+                    0.0,
+                    cfg.bias_sd.powi(2),
+                )
+            };
+            let x = Vector::<N>::from([w, self.r * w, s, mass, b, self.tb]);
+            let p = Matrix::<N>::from_diagonal(&Vector::<N>::from([
+                cfg.omega_sd.powi(2),
+                cfg.v0_sd.powi(2),
+                ps,
+                pm,
+                pb,
+                cfg.tb_sd.powi(2),
+            ]));
+            let (x, p) = from_physical(&x, &p);
+            let (rej, upd) = (m.ekf.rejected, m.ekf.updates);
+            m.ekf = Ekf::new(x, p, cfg.core);
+            m.ekf.rejected = rej;
+            m.ekf.updates = upd;
+        }
+        self.initialised = true;
+        self.monitor.reset();
+    }
+
+    /// Braking: the measured torque is clearly above its noise.
+    /// Not braking and the ω innovation is beyond `drive_nis` (a driven or accelerating wheel
+    /// the braking model cannot explain): ω is reset to the measurement (variance R) and the
+    /// wheel taken as free rolling, v = rω, in mean and covariance (the v row of P becomes
+    /// r × the ω row, plus a little v process noise).
+    fn pin_free_rolling(&mut self, z: f64) {
+        let r = self.r;
+        let q_v = self.cfg.q_v * 0.01;
+        let r_w = self.cfg.omega_sd.powi(2);
+        for mb in self.members.iter_mut() {
+            let e = &mut mb.ekf;
+            e.x[W] = z.max(0.0);
+            for c in 0..N {
+                e.p[(W, c)] = 0.0;
+                e.p[(c, W)] = 0.0;
+            }
+            e.p[(W, W)] = r_w;
+            e.x[V] = r * e.x[W];
+            let mut t = Matrix::<N>::identity();
+            t[(V, V)] = 0.0;
+            t[(V, W)] = r;
+            let mut p = t * e.p * t.transpose();
+            p[(V, V)] += q_v.max(1e-8);
+            e.p = floor_eigen(&p, &mb.model.scales(), self.cfg.core.eig_floor);
+        }
+    }
+
+    /// Start of a stop: every class gets the mixture's mass (the load is shared, a class
+    /// that was improbable in the last stop carries a meaningless one), its friction scale
+    /// goes back to the prior and the class probabilities to uniform.
+    fn resync(&mut self) {
+        let p = self.probabilities();
+        let phys: Vec<(Vector<N>, Matrix<N>)> = self
+            .members
+            .iter()
+            .map(|m| to_physical(&m.ekf.x, &m.ekf.p))
+            .collect();
+        let m_mix: f64 = phys.iter().zip(p).map(|((x, _), p)| p * x[M]).sum();
+        let v_mix: f64 = phys
+            .iter()
+            .zip(p)
+            .map(|((x, c), p)| p * (c[(M, M)] + (x[M] - m_mix).powi(2)))
+            .sum();
+        let s_var = self.cfg.s_sd.powi(2);
+        for (mb, (mut x, mut c)) in self.members.iter_mut().zip(phys) {
+            x[M] = m_mix;
+            x[S] = 1.0;
+            for i in 0..N {
+                for k in [M, S] {
+                    if i != k {
+                        c[(i, k)] = 0.0;
+                        c[(k, i)] = 0.0;
+                    }
+                }
+            }
+            c[(M, M)] = v_mix;
+            c[(S, S)] = s_var;
+            let (xi, pi) = from_physical(&x, &c);
+            mb.ekf.x = xi;
+            mb.ekf.p = floor_eigen(&pi, &mb.model.scales(), self.cfg.core.eig_floor);
+            mb.logp = (1.0 / K as f64).ln();
+        }
+    }
+
+    fn braking(&self) -> bool {
+        self.tb >= self.cfg.tb_gate.max(4.0 * self.cfg.tb_sd)
+    }
+
+    /// IMM mixing of the shared states [ω, v, m, b_a]; each s_i stays local (it scales a
+    /// different curve in each model).
+    fn mix(&mut self, dt: f64) {
+        let p = self.probabilities();
+        let stay = (1.0 - dt / self.cfg.sojourn_s).clamp(0.5, 1.0);
+        let off = (1.0 - stay) / (K as f64 - 1.0);
+        let pi = |i: usize, j: usize| if i == j { stay } else { off };
+        // Mixed in physical coordinates (the mass is shared, κ = m·s is not).
+        let shared = [W, V, M, B, T];
+        let old: Vec<(Vector<N>, Matrix<N>)> = self
+            .members
+            .iter()
+            .map(|m| to_physical(&m.ekf.x, &m.ekf.p))
+            .collect();
+        let mut cbar = [0.0; K];
+        for (j, c) in cbar.iter_mut().enumerate() {
+            *c = (0..K).map(|i| pi(i, j) * p[i]).sum();
+        }
+        for j in 0..K {
+            let w: Vec<f64> = (0..K).map(|i| pi(i, j) * p[i] / cbar[j]).collect();
+            let mut x0 = old[j].0;
+            for &a in &shared {
+                x0[a] = (0..K).map(|i| w[i] * old[i].0[a]).sum();
+            }
+            let mut p0 = old[j].1;
+            for &a in &shared {
+                for &b in &shared {
+                    p0[(a, b)] = (0..K)
+                        .map(|i| {
+                            w[i] * (old[i].1[(a, b)]
+                                + (old[i].0[a] - x0[a]) * (old[i].0[b] - x0[b]))
+                        })
+                        .sum();
+                }
+            }
+            if p0.cholesky().is_none() {
+                for &a in &shared {
+                    p0[(a, S)] = 0.0;
+                    p0[(S, a)] = 0.0;
+                }
+            }
+            let (x0, p0) = from_physical(&x0, &p0);
+            let m = &mut self.members[j];
+            m.ekf.x = x0;
+            m.ekf.p = floor_eigen(&p0, &m.model.scales(), self.cfg.core.eig_floor);
+        }
+        for (m, c) in self.members.iter_mut().zip(cbar) {
+            m.logp = c.max(1e-300).ln();
+        }
+    }
+
+    fn predict_to(&mut self, t: f64) {
+        let dt = t - self.t;
+        if dt.is_nan() || dt <= 0.0 {
+            return;
+        }
+        self.t = t;
+        if !self.initialised {
+            return;
+        }
+        let cfg = self.cfg;
+        if self.standstill {
+            for m in self.members.iter_mut() {
+                m.ekf.p[(W, W)] += cfg.q_omega * dt;
+                m.ekf.p[(V, V)] += cfg.q_v * dt;
+                m.ekf.p[(B, B)] += cfg.q_bias * dt;
+            }
+            return;
+        }
+        if cfg.imm {
+            self.mix(dt);
+        }
+        let braking = self.braking();
+        // While the torque moves, the ramp continues between samples: torque uncertainty
+        // grows by a fraction of the last jump in excess of the noise.
+        let ramp = (cfg.tb_hold_factor * self.tb_jump).powi(2);
+        for m in self.members.iter_mut() {
+            m.model.q = cfg.q(braking);
+            m.model.q[T] = self.q_torque;
+            m.ekf.p[(T, T)] += ramp;
+            m.ekf.predict(&m.model, &(), dt);
+        }
+    }
+
+    /// One scalar measurement in every member; returns the MAP member's NIS.
+    fn update_all(&mut self, kind: MeasKind, z: f64, r: f64) -> f64 {
+        let cfg = self.cfg;
+        let braking = self.braking();
+        let probs = self.probabilities();
+        let mut outs: [Option<(f64, f64)>; K] = [None; K];
+        for (k, m) in self.members.iter_mut().enumerate() {
+            let Some((zhat, h)) = m.model.observe(&m.ekf.x, kind) else {
+                continue;
+            };
+            let (lam, _, _) = m.model.slip(&m.ekf.x);
+            let mut mask = Vector::<N>::repeat(1.0);
+            if m.ekf.x[V] < cfg.v_gate || lam > cfg.lock_slip || !braking || self.standstill {
+                mask[S] = 0.0;
+                mask[M] = 0.0;
+            }
+            if braking && !self.standstill {
+                // The bias is learnt while free rolling or standing only.
+                mask[B] = 0.0;
+            }
+            if self.standstill {
+                mask[W] = 0.0;
+                mask[V] = 0.0;
+            }
+            let out = m.ekf.update_scalar(&m.model, z, zhat, &h, r, &mask);
+            outs[k] = Some((out.innovation, out.s));
+            if kind == MeasKind::WheelSpeed {
+                m.nis = out.nis;
+                m.innov = out.innovation;
+            }
+        }
+        // Class likelihood with the innovation variance pooled over the classes: only the
+        // classes' different *predictions* are evidence, not their different confidence
+        // (a stiffer wheel model would otherwise win on noise alone; docs/ESTIMATOR.md).
+        if !self.standstill {
+            // Evidence weight: full while the brake torque moves (the classes differ in their
+            // transient response), `quiet_weight` in steady braking, where the classes
+            // explain the data equally well and only the noise models differ.
+            let w_ev = if !braking {
+                // Free rolling or driving: the braking model says nothing about the road.
+                0.0
+            } else if self.t <= self.excited_until {
+                1.0
+            } else {
+                cfg.quiet_weight
+            };
+            let (mut s_pool, mut wsum) = (0.0, 0.0);
+            for (o, p) in outs.iter().zip(probs) {
+                if let Some((_, s)) = o
+                    && *s > 0.0
+                    && s.is_finite()
+                {
+                    s_pool += p * s;
+                    wsum += p;
+                }
+            }
+            if wsum > 0.0 && cfg.pooled_likelihood {
+                s_pool /= wsum;
+            }
+            for (m, o) in self.members.iter_mut().zip(outs) {
+                if let Some((nu, s)) = o
+                    && s > 0.0
+                    && s.is_finite()
+                {
+                    let sv = if cfg.pooled_likelihood && wsum > 0.0 {
+                        s_pool
+                    } else {
+                        s
+                    };
+                    m.logp +=
+                        -0.5 * w_ev * ((nu * nu / sv).min(1e4) + (std::f64::consts::TAU * sv).ln());
+                }
+            }
+        }
+        self.normalise();
+        self.members[self.map].nis
+    }
+
+    fn update_map(&mut self) {
+        let p = self.probabilities();
+        let (best, pb) = p.iter().enumerate().fold(
+            (0, -1.0),
+            |acc, (i, &v)| if v > acc.1 { (i, v) } else { acc },
+        );
+        if best != self.map && (pb >= self.cfg.map_hysteresis || p[self.map] < 0.5) {
+            self.map = best;
+        }
+    }
+
+    fn wheel_update(&mut self, t: f64, z: f64) -> Estimate {
+        let gap = t - self.t;
+        if !self.initialised || gap.is_nan() || gap > self.cfg.max_gap_s {
+            // A gap in the log ends any open braking event (at the last estimate).
+            if let Some(last) = self.last {
+                self.close_event(&last);
+            }
+            self.t = t;
+            self.init(z);
+        } else {
+            self.predict_to(t);
+        }
+        let cfg = self.cfg;
+        let r = self.r;
+        let v_mix: f64 = {
+            let p = self.probabilities();
+            self.members
+                .iter()
+                .zip(p)
+                .map(|(m, p)| p * m.ekf.x[V])
+                .sum()
+        };
+        let enter = cfg.v_standstill.max(3.0 * cfg.omega_sd * r);
+        let leave = (2.0 * cfg.v_standstill).max(4.0 * cfg.omega_sd * r);
+        if self.standstill {
+            if z * r > leave {
+                self.moving += 1;
+            } else {
+                self.moving = 0;
+            }
+            if self.moving >= 3 {
+                self.standstill = false;
+                self.moving = 0;
+                self.init(z);
+            }
+        } else if v_mix < cfg.v_standstill && z.abs() * r < enter {
+            self.standstill = true;
+            self.moving = 0;
+            for m in self.members.iter_mut() {
+                let e = &mut m.ekf;
+                e.x[W] = 0.0;
+                e.x[V] = 0.0;
+                for i in [W, V] {
+                    for c in 0..N {
+                        e.p[(i, c)] = 0.0;
+                        e.p[(c, i)] = 0.0;
+                    }
+                }
+                e.p[(W, W)] = cfg.omega_sd.powi(2);
+                e.p[(V, V)] = cfg.v_standstill.powi(2);
+            }
+        }
+        let nis = if self.standstill {
+            z * z / (2.0 * cfg.omega_sd.powi(2))
+        } else {
+            self.update_all(MeasKind::WheelSpeed, z, cfg.omega_sd.powi(2))
+        };
+        if !self.standstill
+            && !self.braking()
+            && nis > cfg.drive_nis
+            && self.members[self.map].innov > 0.0
+        {
+            // Not braking and the wheel does something the braking model cannot explain
+            // (driven, accelerating): take the measured ω and free rolling.
+            self.pin_free_rolling(z);
+        }
+        self.update_map();
+        // Consistency is judged on braking samples: while coasting or driving the filter
+        // follows ω loosely on purpose (q_omega_drive) and its NIS is small by design.
+        if self.braking() && !self.standstill {
+            self.monitor.push(nis);
+        }
+        self.wheel_updates += 1;
+        // Plausibility: steady braking beyond the peak of the most probable curve is an
+        // unstable wheel mode; a filter that sits there for long has most likely converged to
+        // the wrong branch of a flat curve (seen on snow), so it is reported as not converged.
+        let mb = &self.members[self.map];
+        let (lam, _, _) = mb.model.slip(&mb.ekf.x);
+        let peak = mb.model.curve.peak_slip();
+        let beyond = self.braking()
+            && !self.standstill
+            && mb.ekf.x[V] > cfg.v_gate
+            && lam > cfg.beyond_peak_factor * peak
+            && lam < cfg.lock_slip;
+        if beyond {
+            self.beyond_since.get_or_insert(t);
+        } else {
+            self.beyond_since = None;
+        }
+        let implausible = self
+            .beyond_since
+            .is_some_and(|t0| t - t0 > cfg.beyond_peak_s);
+        let healthy = self.monitor.consistent() && !implausible;
+        if !healthy {
+            self.unhealthy += 1;
+        }
+        let est = sanitize(self.estimate(t, nis, healthy), self.last.as_ref());
+        self.track_event(&est);
+        est
+    }
+
+    /// Mixture output: probability-weighted means, variances with the spread of the means.
+    fn estimate(&self, t: f64, nis: f64, healthy: bool) -> Estimate {
+        let p = self.probabilities();
+        // Per member: [ω, v, λ, μ, m] and their variances.
+        let mut mean = [0.0; 5];
+        let mut rows = Vec::with_capacity(K);
+        for m in &self.members {
+            let x = &m.ekf.x;
+            let pm = &m.ekf.p;
+            let (_, pphys) = to_physical(x, pm);
+            let mass = x[K_] / x[S];
+            let (lam, lw, lv) = m.model.slip(x);
+            let (mu, dmu) = m.model.mu(x);
+            let gl = row([lw, lv, 0.0, 0.0, 0.0, 0.0]);
+            let var_l = (gl * pm * gl.transpose())[(0, 0)];
+            let var_mu = (dmu * pm * dmu.transpose())[(0, 0)];
+            let vals = [x[W], x[V], lam, mu, mass];
+            let var_m = pphys[(M, M)] + (mass * self.cfg.brake_gain_sd).powi(2);
+            let vars = [pm[(W, W)], pm[(V, V)], var_l, var_mu, var_m];
+            rows.push((vals, vars));
+        }
+        for (k, (vals, _)) in rows.iter().enumerate() {
+            for i in 0..5 {
+                mean[i] += p[k] * vals[i];
+            }
+        }
+        let mut var = [0.0; 5];
+        for (k, (vals, vars)) in rows.iter().enumerate() {
+            for i in 0..5 {
+                var[i] += p[k] * (vars[i].max(0.0) + (vals[i] - mean[i]).powi(2));
+            }
+        }
+        Estimate {
+            t,
+            omega: mean[0],
+            v: mean[1],
+            slip: mean[2],
+            mu: mean[3],
+            mass: mean[4],
+            omega_sd: var[0].sqrt(),
+            v_sd: var[1].sqrt(),
+            slip_sd: var[2].sqrt(),
+            mu_sd: var[3].sqrt(),
+            mass_sd: var[4].sqrt(),
+            surface: Surface::ALL[self.map],
+            p_surface: p,
+            nis: if nis.is_finite() { nis.min(1e6) } else { 1e6 },
+            healthy,
+        }
+    }
+
+    /// The peak μ of the MAP class's scaled curve, ŝ·μ*_class.
+    fn peak_mu(&self) -> f64 {
+        let m = &self.members[self.map];
+        m.ekf.x[S] * m.model.curve.peak_mu()
+    }
+
+    fn track_event(&mut self, e: &Estimate) {
+        let braking = self.braking() && !self.standstill;
+        let peak = self.peak_mu();
+        match self.event.as_mut() {
+            None if braking => {
+                // A new stop: the road may differ from the last one.
+                self.resync();
+                self.event = Some(OpenEvent {
+                    start: e.t,
+                    v_start: e.v,
+                    last_brake: e.t,
+                    peak_mu: peak,
+                });
+            }
+            Some(ev) => {
+                if braking {
+                    ev.last_brake = e.t;
+                    ev.peak_mu = peak;
+                }
+                if self.standstill || e.t - ev.last_brake > self.cfg.event_gap_s {
+                    self.close_event(e);
+                }
+            }
+            None => {}
+        }
+    }
+
+    fn close_event(&mut self, e: &Estimate) {
+        if let Some(ev) = self.event.take() {
+            let p = e.p_surface[self.map];
+            self.events.push(BrakeEvent {
+                start: ev.start,
+                end: e.t,
+                v_start: ev.v_start,
+                v_end: e.v,
+                surface: e.surface,
+                p_surface: p,
+                peak_mu: ev.peak_mu,
+                mass: e.mass,
+                mass_sd: e.mass_sd,
+                healthy: e.healthy,
+            });
+        }
+    }
+}
+
+impl Estimator for BankFilter {
+    fn step(&mut self, m: &Measurement) -> Option<Estimate> {
+        if !(m.t.is_finite() && m.value.is_finite()) {
+            self.input_rejected += 1;
+            return None;
+        }
+        let cfg = self.cfg;
+        match m.kind {
+            MeasKind::BrakeTorque => {
+                self.predict_to(m.t);
+                let tb = m.value.max(0.0);
+                // A jump between samples beyond the noise: let the torque state follow it.
+                let noise = 3.0 * std::f64::consts::SQRT_2 * cfg.tb_sd;
+                let dz = tb - self.tb;
+                self.tb_jump = (dz.abs() - noise).max(0.0);
+                // Covariance matching: the torque's own variability from the first
+                // differences of its samples, var(Δz) = q_T Δt + 2σ_T².
+                let dt_t = m.t - self.t_tb;
+                if self.t_tb.is_finite() && dt_t > 0.0 {
+                    self.dz2 += cfg.torque_alpha * (dz * dz - self.dz2);
+                    // Subtract the noise level with a 3σ margin for the running mean's own
+                    // scatter, so that pure sensor noise leaves q_T at its floor.
+                    let a = cfg.torque_alpha;
+                    let margin = 1.0 + 3.0 * (2.0 * a / (2.0 - a)).sqrt();
+                    self.q_torque =
+                        ((self.dz2 - margin * 2.0 * cfg.tb_sd.powi(2)) / dt_t).max(cfg.q_torque);
+                }
+                self.t_tb = m.t;
+                self.tb = tb;
+                if self.tb_jump > 0.0 || self.q_torque > cfg.q_torque + cfg.excitation_q {
+                    self.excited_until = m.t + cfg.excitation_hold_s;
+                }
+                if self.initialised {
+                    for mb in self.members.iter_mut() {
+                        mb.ekf.p[(T, T)] += self.tb_jump.powi(2);
+                    }
+                    self.update_all(MeasKind::BrakeTorque, m.value, cfg.tb_sd.powi(2));
+                }
+                None
+            }
+            MeasKind::WheelSpeed => {
+                let e = self.wheel_update(m.t, m.value);
+                self.last = Some(e);
+                Some(e)
+            }
+            MeasKind::VehicleSpeed => {
+                if self.initialised && !self.standstill {
+                    self.predict_to(m.t);
+                    self.update_all(MeasKind::VehicleSpeed, m.value, cfg.vref_sd.powi(2));
+                }
+                None
+            }
+            MeasKind::Accel => {
+                if self.initialised {
+                    self.predict_to(m.t);
+                    self.update_all(MeasKind::Accel, m.value, cfg.ax_sd.powi(2));
+                }
+                None
+            }
+        }
+    }
+
+    fn name(&self) -> &'static str {
+        "bank"
+    }
+
+    fn summary(&self) -> Summary {
+        let mut events = self.events.clone();
+        if let (Some(ev), Some(l)) = (&self.event, &self.last) {
+            events.push(BrakeEvent {
+                start: ev.start,
+                end: l.t,
+                v_start: ev.v_start,
+                v_end: l.v,
+                surface: l.surface,
+                p_surface: l.p_surface[self.map],
+                peak_mu: ev.peak_mu,
+                mass: l.mass,
+                mass_sd: l.mass_sd,
+                healthy: l.healthy,
+            });
+        }
+        let (mass, mass_sd) = match &self.last {
+            Some(l) => (l.mass, l.mass_sd),
+            None => (self.m0, self.m0_sd),
+        };
+        Summary {
+            mass,
+            mass_sd,
+            surface: Some(Surface::ALL[self.map]),
+            p_surface: self.probabilities(),
+            healthy: self.last.map(|l| l.healthy).unwrap_or(false),
+            unhealthy_fraction: if self.wheel_updates > 0 {
+                self.unhealthy as f64 / self.wheel_updates as f64
+            } else {
+                0.0
+            },
+            nis_mean: self.monitor.run_mean(),
+            wheel_updates: self.wheel_updates,
+            rejected: self.input_rejected
+                + self
+                    .members
+                    .iter()
+                    .map(|m| m.ekf.rejected)
+                    .max()
+                    .unwrap_or(0),
+            events,
+        }
+    }
+}
