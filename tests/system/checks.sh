@@ -65,11 +65,18 @@ timing_error() {
            if (NR == 1) base = p[1]; print (p[1] - base) * 1000000 + (("1" substr(p[2], 1, 6)) - 1000000) }' "$2" >"$T/t_rx"
     paste "$T/t_log" "$T/t_rx" | awk 'NR > 1 { d = ($2 - prx) - ($1 - plog); if (d < 0) d = -d; print d }
         { plog = $1; prx = $2 }' | sort -n >"$T/t_err"
-    n=$(wc -l <"$T/t_err")
+    [ -n "${3:-}" ] && cat "$T/t_err" >>"$3"
+    quantiles "$T/t_err"
+}
+
+# quantiles FILE: "median p99 max n" of the numbers in FILE (one a line).
+quantiles() {
+    sort -n "$1" >"$T/q.sorted"
+    n=$(wc -l <"$T/q.sorted")
     if [ "$n" -lt 2 ]; then echo "0 0 0 $n"; return; fi
-    med=$(sed -n "$(( (n + 1) / 2 ))p" "$T/t_err")
-    p99=$(sed -n "$(( (n * 99 + 99) / 100 ))p" "$T/t_err")
-    max=$(tail -n 1 "$T/t_err")
+    med=$(sed -n "$(( (n + 1) / 2 ))p" "$T/q.sorted")
+    p99=$(sed -n "$(( (n * 99 + 99) / 100 ))p" "$T/q.sorted")
+    max=$(tail -n 1 "$T/q.sorted")
     echo "$med $p99 $max $n"
 }
 
@@ -83,11 +90,6 @@ stop_dump() {
     sleep 0.3
     kill "$dump" 2>/dev/null
     wait "$dump" 2>/dev/null
-}
-
-# Median of the numbers given as arguments.
-median_of() {
-    printf '%s\n' "$@" | sort -n | sed -n "$(( ($# + 1) / 2 ))p"
 }
 
 # ------------------------------------------------------------------ 2. replay vs canplayer
@@ -114,20 +116,22 @@ check_replay() {
     fi
 
     # Timing: the first 1000 frames, canekf and canplayer in turn, 7 rounds each (the
-    # figures are the medians over the rounds: a TCG guest on a busy host has stalls).
+    # figures pool the rounds: a TCG guest on a busy host has stalls).
     grep '^(' "$log" | head -n 1000 >"$T/timing.log"
     m=$(wc -l <"$T/timing.log")
     ours_meds="" ours_p99s="" cp_meds="" cp_p99s=""
+    : >"$T/pool.ours"
+    : >"$T/pool.cp"
     for round in 1 2 3 4 5 6 7; do
         start_dump "$T/t-ours.cap"
         "$CANEKF" replay "$T/timing.log" --map "$logif=$IFACE" -q
         stop_dump
-        set -- $(timing_error "$T/timing.log" "$T/t-ours.cap")
+        set -- $(timing_error "$T/timing.log" "$T/t-ours.cap" "$T/pool.ours")
         ours_meds="$ours_meds $1" ours_p99s="$ours_p99s $2"
         start_dump "$T/t-cp.cap"
         canplayer -I "$T/timing.log" "$IFACE=$logif"
         stop_dump
-        set -- $(timing_error "$T/timing.log" "$T/t-cp.cap")
+        set -- $(timing_error "$T/timing.log" "$T/t-cp.cap" "$T/pool.cp")
         cp_meds="$cp_meds $1" cp_p99s="$cp_p99s $2"
     done
     start_dump "$T/t-g0.cap"
@@ -136,9 +140,10 @@ check_replay() {
     set -- $(timing_error "$T/timing.log" "$T/t-g0.cap")
     g0_med=$1 g0_p99=$2
     [ -n "${CANEKF_DEBUG:-}" ] && info "DEBUG g0 deciles $(awk '{ a[NR] = $1 } END { for (q = 1; q <= 10; q++) printf "%d ", a[int(NR * q / 10)] }' "$T/t_err") first: $(paste "$T/t_log" "$T/t_rx" | sed -n 1,12p | tr '\n\t' ' :')"
-    ours_med=$(median_of $ours_meds) ours_p99=$(median_of $ours_p99s)
-    cp_med=$(median_of $cp_meds) cp_p99=$(median_of $cp_p99s)
-    figure replay_timing_error_us "canekf median $ours_med p99 $ours_p99 | canplayer median $cp_med p99 $cp_p99 | canplayer -g 0 median $g0_med p99 $g0_p99 (inter-frame error, $m frames, medians of 7 rounds; per round canekf med/p99:$ours_meds /$ours_p99s canplayer:$cp_meds /$cp_p99s)"
+    # The figures: all rounds pooled (7 x the log's intervals per tool).
+    set -- $(quantiles "$T/pool.ours"); ours_med=$1 ours_p99=$2
+    set -- $(quantiles "$T/pool.cp"); cp_med=$1 cp_p99=$2
+    figure replay_timing_error_us "canekf median $ours_med p99 $ours_p99 | canplayer median $cp_med p99 $cp_p99 | canplayer -g 0 median $g0_med p99 $g0_p99 (inter-frame error, $m frames, 7 interleaved rounds pooled; per round canekf med/p99:$ours_meds /$ours_p99s canplayer:$cp_meds /$cp_p99s)"
     # On a busy host the guest is preempted for milliseconds at a time and both tools see the
     # same stalls: within 10 % (median) and 25 % (p99) of canplayer counts as no worse.
     if [ "$ours_med" -le $((cp_med * 11 / 10)) ] && [ "$ours_p99" -le $((cp_p99 * 5 / 4)) ]; then
