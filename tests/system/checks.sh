@@ -216,6 +216,60 @@ check_monitor() {
     fi
 }
 
+# ------------------------------------------------------------------ pipes and --wait
+# `canekf simulate -o - | canekf replay - --iface vcan0`, and `candump -L vcan0 | canekf monitor -`.
+check_pipes() {
+    candump -L "$IFACE" | "$CANEKF" monitor - -o "$T/pipe.csv" 2>"$T/pipe.err" &
+    piped=$!
+    sleep 0.5
+    start_dump "$T/pipe.cap"
+    "$CANEKF" simulate --seed 2 -o "$T/sim.log" 2>/dev/null
+    "$CANEKF" simulate --seed 2 -o - 2>/dev/null | "$CANEKF" replay - --iface "$IFACE" -q
+    rc=$?
+    stop_dump
+    frames_of "$T/sim.log" >"$T/sim.frames"
+    frames_of "$T/pipe.cap" >"$T/pipe.frames"
+    want=$(wc -l <"$T/sim.frames") got=$(wc -l <"$T/pipe.frames")
+    if [ $rc = 0 ] && cmp -s "$T/sim.frames" "$T/pipe.frames"; then
+        pass replay_stdin "simulate -o - | replay - --iface $IFACE: candump saw all $got frames, same order"
+    else
+        fail replay_stdin "rc $rc, candump saw $got of $want frames"
+    fi
+    # The piped monitor saw the simulated run: its track equals estimate on the capture.
+    "$CANEKF" estimate "$T/pipe.cap" -o "$T/pipe-est.csv" -q 2>/dev/null
+    sleep 0.3
+    kill $(pidof candump) 2>/dev/null
+    wait "$piped"
+    if cmp -s "$T/pipe.csv" "$T/pipe-est.csv" && [ "$(rows_of "$T/pipe.csv")" -gt 0 ]; then
+        pass monitor_stdin "candump -L | monitor -: $(rows_of "$T/pipe.csv") rows, identical to estimate on candump's capture"
+    else
+        fail monitor_stdin "rows $(rows_of "$T/pipe.csv") vs $(rows_of "$T/pipe-est.csv"): $(tail -n 2 "$T/pipe.err" | tr '\n' ' ')"
+    fi
+}
+
+# `--wait`: the interface goes down and comes back mid-run; the monitor keeps going.
+check_wait() {
+    log=$DATA/sample.log
+    logif=$(awk '/^\(/ { print $2; exit }' "$log")
+    start_monitor mon6 --wait
+    canplayer -I "$log" "$IFACE=$logif" 2>/dev/null
+    "$IP" link set "$IFACE" down
+    sleep 0.5
+    "$IP" link set "$IFACE" up
+    sleep 0.6
+    canplayer -I "$log" "$IFACE=$logif" 2>/dev/null
+    sleep 0.3
+    stop_monitor
+    estimate_ref
+    rows=$(rows_of "$T/mon6.csv") one=$(rows_of "$T/est.csv")
+    if [ "$mon_rc" = 0 ] && grep -q "went down; waiting for it to come back" "$T/mon6.err" &&
+        grep -q "is up, reading again" "$T/mon6.err" && [ "$rows" = $((2 * one)) ]; then
+        pass wait "--wait: survived down/up, $rows rows = 2 x $one"
+    else
+        fail wait "rc $mon_rc, rows $rows (want $((2 * one))): $(grep -v '^canekf monitor: vcan0: t' "$T/mon6.err" | tail -n 4 | tr '\n' ' ')"
+    fi
+}
+
 # ------------------------------------------------------------------ 3. cangen noise
 check_noise() {
     log=$DATA/sample.log
@@ -327,5 +381,7 @@ check_monitor
 check_noise
 check_down
 check_sigint
+check_pipes
+check_wait
 figure_max_rate
 echo "@@DONE"
