@@ -270,6 +270,27 @@ check_wait() {
     fi
 }
 
+# FD frames for a classic-MTU interface: refused before anything is sent.
+check_fd_to_classic() {
+    "$IP" link add dev vcanc type vcan 2>/dev/null
+    "$IP" link set vcanc mtu 16 up  # vcan defaults to the FD MTU
+    printf '(1.000000) can0 123#11\n(1.001000) can0 456##1AABB\n' >"$T/fd.log"
+    candump -L vcanc >"$T/fd.cap" 2>/dev/null &
+    d=$!
+    sleep 0.3
+    "$CANEKF" replay "$T/fd.log" --iface vcanc -q 2>"$T/fd.err"
+    rc=$?
+    sleep 0.3
+    kill "$d"
+    wait "$d" 2>/dev/null
+    "$IP" link del dev vcanc
+    if [ $rc = 2 ] && grep -q 'CAN FD frame' "$T/fd.err" && grep -q 'mtu 72' "$T/fd.err" && [ ! -s "$T/fd.cap" ]; then
+        pass fd_to_classic "exit 2 before sending: $(head -c 160 "$T/fd.err")"
+    else
+        fail fd_to_classic "rc $rc, $(wc -l <"$T/fd.cap") frames sent: $(cat "$T/fd.err")"
+    fi
+}
+
 # ------------------------------------------------------------------ 3. cangen noise
 check_noise() {
     log=$DATA/sample.log
@@ -383,5 +404,6 @@ check_down
 check_sigint
 check_pipes
 check_wait
+check_fd_to_classic
 figure_max_rate
 echo "@@DONE"
