@@ -33,6 +33,10 @@ pub enum Command {
     Info(commands::info::Args),
     /// Monte Carlo validation of the estimator against the simulator.
     Validate(commands::validate::Args),
+    /// Send a log's frames onto SocketCAN interfaces at their recorded times (like canplayer).
+    Replay(commands::replay::Args),
+    /// Estimate live from a SocketCAN interface (or standard input) with a status line.
+    Monitor(Box<commands::monitor::Args>),
 }
 
 #[cfg(test)]

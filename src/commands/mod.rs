@@ -4,6 +4,8 @@ pub mod convert;
 pub mod decode;
 pub mod estimate;
 pub mod info;
+pub mod monitor;
+pub mod replay;
 pub mod simulate;
 pub mod validate;
 
@@ -19,5 +21,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Convert(a) => convert::run(&a),
         Command::Info(a) => info::run(&a),
         Command::Validate(a) => validate::run(&a),
+        Command::Replay(a) => replay::run(&a),
+        Command::Monitor(a) => monitor::run(&a),
     }
 }
