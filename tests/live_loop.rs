@@ -6,13 +6,12 @@
 mod common;
 
 use canekf::cli::{Cli, Command};
-use canekf::commands::estimate;
 use canekf::frame::{Frame, FrameKind, Record};
 use canekf::live::monitor::{self, Ending, LoopOptions, SocketSource};
 use canekf::live::replay::{Monotonic, Replayer, Schedule, Target};
 use canekf::live::socket::CanIface;
 use canekf::logfmt::{self, Format, Input, InputArgs};
-use canekf::pipeline::{Decoder, Pipeline};
+use canekf::pipeline::Pipeline;
 use canekf::track::csv::CsvTrack;
 use clap::Parser;
 use common::{canekf, read_csv, run_ok};
@@ -29,15 +28,8 @@ fn pipeline<'a>() -> Pipeline<'a> {
     let Command::Estimate(a) = cli.command else {
         unreachable!()
     };
-    let vehicle = a.vehicle().unwrap();
-    let decoder = Decoder::new(
-        a.database().unwrap(),
-        &a.signal_spec(),
-        vehicle.brake_gain_nm_per_bar,
-        vehicle.wheel_radius_m,
-    )
-    .unwrap();
-    Pipeline::new(decoder, estimate::make_estimator(&a, &vehicle).unwrap())
+    let (_, decoder, estimator) = a.model.build().unwrap();
+    Pipeline::new(decoder, estimator)
 }
 
 fn simulate(dir: &Path) -> std::path::PathBuf {

@@ -1,13 +1,10 @@
 //! `canekf estimate LOG`: read a log, decode it with a DBC, run the estimator, write the track.
 
-use crate::commands::validate::FilterKind;
-use crate::dbc::{Database, DbcArgs};
-use crate::ekf::bank::{BankConfig, BankFilter};
-use crate::ekf::paper::{PaperConfig, PaperFilter};
-use crate::ekf::{BrakeEvent, Estimator, Summary};
+use crate::commands::model::ModelArgs;
+use crate::ekf::{BrakeEvent, Summary};
 use crate::error::{Error, Result};
 use crate::logfmt::{Input, InputArgs, ReadStats};
-use crate::pipeline::{Decoder, Pipeline, SignalSpec, Stats};
+use crate::pipeline::{Pipeline, Stats};
 use crate::surface::Surface;
 use crate::track::TrackSink;
 use crate::track::csv::CsvTrack;
@@ -41,56 +38,7 @@ pub struct Args {
     #[command(flatten)]
     pub input: InputArgs,
     #[command(flatten)]
-    pub dbc: DbcArgs,
-    /// Vehicle file (TOML) with the wheel radius, inertia, brake gain and mass prior.
-    #[arg(long, value_name = "FILE")]
-    pub vehicle: Option<PathBuf>,
-    /// Initial mass guess in kg (overrides mass_kg of the vehicle file).
-    #[arg(long, value_name = "KG")]
-    pub mass: Option<f64>,
-    /// Wheel-speed signal of the braked wheel, MSG.SIG.
-    #[arg(
-        long,
-        value_name = "MSG.SIG",
-        default_value = "WheelSpeeds.WheelSpeed_FL"
-    )]
-    pub wheel_speed: String,
-    /// Brake-pressure signal, MSG.SIG (times brake_gain_nm_per_bar gives the torque)
-    /// [default: Brake.BrakePressure when no --brake-torque is given].
-    #[arg(long, value_name = "MSG.SIG", conflicts_with = "brake_torque")]
-    pub brake_pressure: Option<String>,
-    /// Brake-torque signal, MSG.SIG.
-    #[arg(long, value_name = "MSG.SIG")]
-    pub brake_torque: Option<String>,
-    /// Reference vehicle-speed signal, MSG.SIG (optional measurement).
-    #[arg(long, value_name = "MSG.SIG")]
-    pub vehicle_speed: Option<String>,
-    /// Longitudinal-acceleration signal, MSG.SIG (optional measurement).
-    #[arg(long, value_name = "MSG.SIG")]
-    pub accel: Option<String>,
-    /// Unit of the wheel-speed signal, overriding the DBC (rad/s, rpm, km/h, m/s, mph).
-    #[arg(long, value_name = "UNIT")]
-    pub wheel_speed_unit: Option<String>,
-    /// Unit of the brake signal, overriding the DBC (pressure: bar, kPa, MPa, psi, Pa;
-    /// torque: N.m, Nm, kNm).
-    #[arg(long, value_name = "UNIT")]
-    pub brake_unit: Option<String>,
-    /// Unit of the vehicle-speed signal, overriding the DBC (m/s, km/h, mph).
-    #[arg(long, value_name = "UNIT")]
-    pub vehicle_speed_unit: Option<String>,
-    /// Unit of the acceleration signal, overriding the DBC (m/s^2, g).
-    #[arg(long, value_name = "UNIT")]
-    pub accel_unit: Option<String>,
-    /// Estimator: the multiple-model bank finds the road class itself; the paper's 5-state
-    /// filter (corrected) must be told the road with --surface.
-    #[arg(long, value_enum, default_value = "bank")]
-    pub filter: FilterKind,
-    /// Road surface the paper filter assumes (only with --filter paper).
-    #[arg(long, value_enum)]
-    pub surface: Option<Surface>,
-    /// Let the road class change within a stop (interacting multiple model; bank only).
-    #[arg(long)]
-    pub surface_changes: bool,
+    pub model: ModelArgs,
     /// Offline Rauch–Tung–Striebel smoothing: the track is written after a backward pass
     /// over the stored forward pass (v, λ, μ, s consistent with the final mass). Memory grows
     /// with the log: about 2.7 KB per decoded (wheel-speed, brake, …) frame for the bank, 0.6 KB
@@ -110,85 +58,9 @@ pub struct Args {
     pub quiet: bool,
 }
 
-impl Args {
-    /// The signal bindings these arguments ask for.
-    pub fn signal_spec(&self) -> SignalSpec {
-        let brake_pressure = match (&self.brake_pressure, &self.brake_torque) {
-            (None, None) => Some("Brake.BrakePressure".to_string()),
-            (p, _) => p.clone(),
-        };
-        SignalSpec {
-            wheel_speed: self.wheel_speed.clone(),
-            brake_pressure,
-            brake_torque: self.brake_torque.clone(),
-            vehicle_speed: self.vehicle_speed.clone(),
-            accel: self.accel.clone(),
-            wheel_speed_unit: self.wheel_speed_unit.clone(),
-            brake_unit: self.brake_unit.clone(),
-            vehicle_speed_unit: self.vehicle_speed_unit.clone(),
-            accel_unit: self.accel_unit.clone(),
-        }
-    }
-
-    /// The vehicle file with the `--mass` override applied.
-    pub fn vehicle(&self) -> Result<Vehicle> {
-        let mut v = Vehicle::load(self.vehicle.as_deref())?;
-        if let Some(m) = self.mass {
-            if !(m.is_finite() && m > 0.0) {
-                return Err(Error::input(format!("--mass must be positive, got {m}")));
-            }
-            v.mass_kg = m;
-        }
-        Ok(v)
-    }
-
-    /// The database: `--dbc` or the bundled one.
-    pub fn database(&self) -> Result<Database> {
-        self.dbc.load()
-    }
-}
-
-/// Build the estimator the arguments ask for.
-pub fn make_estimator(a: &Args, vehicle: &Vehicle) -> Result<Box<dyn Estimator>> {
-    match (a.filter, a.surface) {
-        (FilterKind::Paper, Some(surface)) => {
-            if a.surface_changes {
-                return Err(Error::input(
-                    "--surface-changes needs the bank filter (--filter bank)",
-                ));
-            }
-            Ok(Box::new(PaperFilter::new(
-                vehicle,
-                surface,
-                &PaperConfig::default(),
-            )))
-        }
-        (FilterKind::Paper, None) => Err(Error::input(
-            "--filter paper needs the road: --surface dry-asphalt|wet-asphalt|cobblestone|snow",
-        )),
-        (FilterKind::Bank, Some(_)) => Err(Error::input(
-            "--surface is for --filter paper; the bank filter finds the road class itself",
-        )),
-        (FilterKind::Bank, None) => Ok(Box::new(BankFilter::new(
-            vehicle,
-            &BankConfig {
-                imm: a.surface_changes,
-                ..BankConfig::default()
-            },
-        ))),
-    }
-}
-
 pub fn run(a: &Args) -> Result<()> {
-    let vehicle = a.vehicle()?;
-    let decoder = Decoder::new(
-        a.database()?,
-        &a.signal_spec(),
-        vehicle.brake_gain_nm_per_bar,
-        vehicle.wheel_radius_m,
-    )?;
+    let (_, decoder, mut estimator) = a.model.build()?;
     let started = std::time::Instant::now();
-    let mut estimator = make_estimator(a, &vehicle)?;
     if a.smooth && !estimator.enable_smoothing() {
         return Err(Error::input("this filter cannot smooth (--smooth)"));
     }
@@ -271,7 +143,7 @@ fn summary_json(a: &Args, r: &ReadStats, s: &Stats, f: &Summary, wall_s: f64) ->
         .collect();
     serde_json::json!({
         "log": a.log,
-        "filter": match a.filter { FilterKind::Bank => "bank", FilterKind::Paper => "paper" },
+        "filter": a.model.filter.name(),
         "mass": f.mass,
         "mass_sd": f.mass_sd,
         "surface": f.surface.map(|x| x.name()),
@@ -300,7 +172,7 @@ fn print_summary(
     eprintln!(
         "canekf estimate: {} ({} filter)",
         a.log,
-        pipe_filter_name(a)
+        a.model.filter_label()
     );
     if let Some(e) = last {
         eprintln!("  final mass      {:.1} ± {:.1} kg (1σ)", f.mass, f.mass_sd);
@@ -350,14 +222,5 @@ fn print_summary(
             "  measurements dropped for running back in time: {}",
             s.out_of_order
         );
-    }
-}
-
-fn pipe_filter_name(a: &Args) -> String {
-    match (a.filter, a.surface) {
-        (FilterKind::Paper, Some(k)) => format!("paper, surface {k}"),
-        (FilterKind::Paper, None) => "paper".to_string(),
-        (FilterKind::Bank, _) if a.surface_changes => "bank, IMM".to_string(),
-        (FilterKind::Bank, _) => "bank".to_string(),
     }
 }

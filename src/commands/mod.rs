@@ -4,6 +4,7 @@ pub mod convert;
 pub mod decode;
 pub mod estimate;
 pub mod info;
+pub mod model;
 pub mod monitor;
 pub mod replay;
 pub mod simulate;

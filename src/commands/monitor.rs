@@ -1,18 +1,14 @@
 //! `canekf monitor --iface vcan0`: estimate live from a SocketCAN interface (or from
 //! standard input / a file in real time) through the same pipeline as `canekf estimate`.
 
-use crate::commands::estimate;
-use crate::commands::validate::FilterKind;
-use crate::dbc::DbcArgs;
+use crate::commands::model::ModelArgs;
 use crate::error::{Error, Result};
 use crate::live::monitor::{self, Ending, LoopOptions, ReaderSource, SocketSource, Source};
 use crate::live::socket::{IdFilter, OpenOptions, Timestamps};
 use crate::live::stop_flag;
 use crate::logfmt::{self, Format, Input, InputArgs};
-use crate::pipeline::{Decoder, Pipeline};
-use crate::surface::Surface;
+use crate::pipeline::Pipeline;
 use crate::track::csv::CsvTrack;
-use std::path::PathBuf;
 
 const AFTER_HELP: &str = "\
 Examples:
@@ -67,97 +63,14 @@ pub struct Args {
     #[arg(long, value_name = "LOG")]
     pub record: Option<String>,
     #[command(flatten)]
-    pub dbc: DbcArgs,
-    /// Vehicle file (TOML), as for estimate.
-    #[arg(long)]
-    pub vehicle: Option<PathBuf>,
-    /// Initial mass guess in kg.
-    #[arg(long)]
-    pub mass: Option<f64>,
-    /// Wheel-speed signal of the braked wheel, MSG.SIG.
-    #[arg(long, default_value = "WheelSpeeds.WheelSpeed_FL")]
-    pub wheel_speed: String,
-    /// Brake-pressure signal, MSG.SIG [default: Brake.BrakePressure when no --brake-torque].
-    #[arg(long, conflicts_with = "brake_torque")]
-    pub brake_pressure: Option<String>,
-    /// Brake-torque signal, MSG.SIG.
-    #[arg(long)]
-    pub brake_torque: Option<String>,
-    /// Reference vehicle-speed signal, MSG.SIG.
-    #[arg(long)]
-    pub vehicle_speed: Option<String>,
-    /// Longitudinal-acceleration signal, MSG.SIG.
-    #[arg(long)]
-    pub accel: Option<String>,
-    /// Unit of the wheel-speed signal, overriding the DBC.
-    #[arg(long)]
-    pub wheel_speed_unit: Option<String>,
-    /// Unit of the brake signal, overriding the DBC.
-    #[arg(long)]
-    pub brake_unit: Option<String>,
-    /// Unit of the vehicle-speed signal, overriding the DBC.
-    #[arg(long)]
-    pub vehicle_speed_unit: Option<String>,
-    /// Unit of the acceleration signal, overriding the DBC.
-    #[arg(long)]
-    pub accel_unit: Option<String>,
-    /// Estimator, as for estimate: the multiple-model bank finds the road class itself; the
-    /// paper's 5-state filter must be told the road with --surface.
-    #[arg(long, value_enum, default_value = "bank")]
-    pub filter: FilterKind,
-    /// Road surface the paper filter assumes (only with --filter paper).
-    #[arg(long, value_enum)]
-    pub surface: Option<Surface>,
-    /// Let the road class change within a stop (bank only).
-    #[arg(long)]
-    pub surface_changes: bool,
+    pub model: ModelArgs,
     /// No status line and no summary.
     #[arg(short, long)]
     pub quiet: bool,
 }
 
-impl Args {
-    /// The same model settings as `canekf estimate` with these flags, so that both build
-    /// their decoder and estimator the same way.
-    fn as_estimate(&self) -> estimate::Args {
-        estimate::Args {
-            log: self.source.clone().unwrap_or_default(),
-            input: InputArgs {
-                format: self.format,
-                ..InputArgs::default()
-            },
-            dbc: self.dbc.clone(),
-            vehicle: self.vehicle.clone(),
-            mass: self.mass,
-            wheel_speed: self.wheel_speed.clone(),
-            brake_pressure: self.brake_pressure.clone(),
-            brake_torque: self.brake_torque.clone(),
-            vehicle_speed: self.vehicle_speed.clone(),
-            accel: self.accel.clone(),
-            wheel_speed_unit: self.wheel_speed_unit.clone(),
-            brake_unit: self.brake_unit.clone(),
-            vehicle_speed_unit: self.vehicle_speed_unit.clone(),
-            accel_unit: self.accel_unit.clone(),
-            filter: self.filter,
-            surface: self.surface,
-            surface_changes: self.surface_changes,
-            summary: None,
-            output: self.output.clone().unwrap_or_else(|| "-".into()),
-            quiet: self.quiet,
-        }
-    }
-}
-
 pub fn run(a: &Args) -> Result<()> {
-    let e = a.as_estimate();
-    let vehicle = e.vehicle()?;
-    let decoder = Decoder::new(
-        e.database()?,
-        &e.signal_spec(),
-        vehicle.brake_gain_nm_per_bar,
-        vehicle.wheel_radius_m,
-    )?;
-    let estimator = estimate::make_estimator(&e, &vehicle)?;
+    let (_, decoder, estimator) = a.model.build()?;
     let filters = match &a.ids {
         Some(s) => IdFilter::parse_list(s).map_err(|e| Error::input(format!("--ids: {e}")))?,
         None => Vec::new(),

@@ -25,14 +25,7 @@ Examples:
 
 Times are counted from brake onset. Mass errors are in % of the true mass.";
 
-/// Which estimator to validate.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum FilterKind {
-    /// The multiple-model bank (road class unknown to the filter).
-    Bank,
-    /// The paper's 5-state filter, told the true road class.
-    Paper,
-}
+pub use crate::commands::model::FilterKind;
 
 #[derive(clap::Args, Debug)]
 #[command(after_help = EXAMPLES)]
