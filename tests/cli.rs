@@ -315,3 +315,49 @@ fn a_vehicle_too_stiff_to_integrate_is_an_input_error_not_a_hang() {
         );
     }
 }
+
+#[test]
+fn a_fatal_line_keeps_what_was_written_before_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let st = canekf()
+        .args(["simulate", "-o", &d("run.log")])
+        .output()
+        .unwrap();
+    assert!(st.status.success());
+    let text = std::fs::read_to_string(d("run.log")).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    // 100 good frames (50 wheel-speed + 50 brake), then a broken line, then the rest.
+    let broken = format!(
+        "{}\n(garbage\n{}\n",
+        lines[..100].join("\n"),
+        lines[100..].join("\n")
+    );
+    std::fs::write(d("bad.log"), broken).unwrap();
+    for (args, out, at_least) in [
+        (
+            vec!["decode", "-s", "WheelSpeeds.WheelSpeed_FL", "-o"],
+            "ws.csv",
+            51,
+        ),
+        (vec!["estimate", "-q", "-o"], "track.csv", 51),
+        (vec!["convert"], "out.log", 100),
+    ] {
+        let mut c = canekf();
+        c.args(&args[..1])
+            .arg(d("bad.log"))
+            .args(&args[1..])
+            .arg(d(out))
+            .arg("--strict");
+        let o = c.output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains("bad.log:101:"), "{args:?}: {err}");
+        let written = std::fs::read_to_string(d(out)).unwrap();
+        assert!(
+            written.lines().count() >= at_least,
+            "{args:?}: only {} lines kept",
+            written.lines().count()
+        );
+    }
+}
