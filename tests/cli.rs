@@ -314,6 +314,22 @@ fn a_vehicle_too_stiff_to_integrate_is_an_input_error_not_a_hang() {
             t0.elapsed()
         );
     }
+    // A run that never brakes and would integrate for 10^9 s.
+    let out = canekf()
+        .args([
+            "simulate",
+            "--brake-onset",
+            "1e9",
+            "--duration",
+            "1e9",
+            "-o",
+        ])
+        .arg(dir.path().join("x.log"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("duration_s 1000000000 s is too long"), "{err}");
 }
 
 #[test]

@@ -360,8 +360,18 @@ pub fn run(
     });
     let steps = cfg.duration_s * a_max.max(1.0 / cfg.dt);
     if steps.is_nan() || steps > MAX_STEPS {
+        let why = if a_max.is_nan() || a_max > 1.0 / cfg.dt {
+            format!(
+                "the wheel mode is too stiff to integrate (rate {a_max:e} 1/s at {v_low} m/s); check wheel_radius_m, wheel_inertia_kg_m2 and the mass"
+            )
+        } else {
+            format!(
+                "duration_s {} s is too long for steps of {} s",
+                cfg.duration_s, cfg.dt
+            )
+        };
         return Err(Error::input(format!(
-            "simulation settings: the wheel mode is too stiff to integrate (rate {a_max:e} 1/s at {v_low} m/s: up to {steps:e} RK4 steps, at most {MAX_STEPS:e}); check wheel_radius_m, wheel_inertia_kg_m2 and the mass"
+            "simulation settings: {why}: up to {steps:e} RK4 steps, at most {MAX_STEPS:e}"
         )));
     }
     let mut sim = Simulator::new(cfg, plant);
