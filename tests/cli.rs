@@ -1,7 +1,7 @@
 //! The command line: help with examples, exit codes, error messages.
 
 mod common;
-use common::canekf;
+use common::{canekf, run_fails, run_ok};
 
 #[test]
 fn every_subcommand_help_shows_an_example() {
@@ -51,27 +51,15 @@ fn estimate_help_prints_vehicle_defaults() {
 
 #[test]
 fn bad_usage_exits_2() {
-    let out = canekf().args(["estimate"]).output().unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let out = canekf()
-        .args(["simulate", "--surface", "ice"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    run_fails(canekf().args(["estimate"]), 2);
+    let err = run_fails(canekf().args(["simulate", "--surface", "ice"]), 2);
     assert!(err.contains("dry-asphalt"), "{err}");
 }
 
 #[test]
 fn missing_log_is_a_clear_input_error() {
-    let out = canekf()
-        .args(["estimate", "/nonexistent/run.log"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_fails(canekf().args(["estimate", "/nonexistent/run.log"]), 2);
     assert!(err.contains("/nonexistent/run.log"), "{err}");
-    assert!(!err.contains("panicked"), "{err}");
 }
 
 #[test]
@@ -79,26 +67,23 @@ fn bad_vehicle_file_names_file_and_line() {
     let dir = tempfile::tempdir().unwrap();
     let v = dir.path().join("car.toml");
     std::fs::write(&v, "mass_kg = 300.0\nwheel_radius_m = \"big\"\n").unwrap();
-    let out = canekf()
-        .args(["simulate", "-o"])
-        .arg(dir.path().join("x.log"))
-        .arg("--vehicle")
-        .arg(&v)
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_fails(
+        canekf()
+            .args(["simulate", "-o"])
+            .arg(dir.path().join("x.log"))
+            .arg("--vehicle")
+            .arg(&v),
+        2,
+    );
     assert!(err.contains("car.toml:2:"), "{err}");
 }
 
 #[test]
 fn bad_sensor_option_is_usage_error() {
-    let out = canekf()
-        .args(["simulate", "--noise", "wheel-speeds=abc"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_fails(
+        canekf().args(["simulate", "--noise", "wheel-speeds=abc"]),
+        2,
+    );
     assert!(err.contains("not a number"), "{err}");
 }
 
@@ -106,34 +91,24 @@ fn bad_sensor_option_is_usage_error() {
 fn start_time_beyond_u64_nanoseconds_is_an_input_error_not_a_panic() {
     let dir = tempfile::tempdir().unwrap();
     for t in ["1e300", "2e10", "18000000000"] {
-        let out = canekf()
-            .args(["simulate", "--start-time", t, "-o"])
-            .arg(dir.path().join("x.log"))
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "--start-time {t}: {err}");
+        let err = run_fails(
+            canekf()
+                .args(["simulate", "--start-time", t, "-o"])
+                .arg(dir.path().join("x.log")),
+            2,
+        );
         assert!(err.contains("--start-time"), "{err}");
-        assert!(!err.contains("panicked"), "{err}");
     }
     // A Unix time is fine.
-    let out = canekf()
-        .args([
-            "simulate",
-            "--start-time",
-            "1700000000",
-            "--duration",
-            "0.05",
-        ])
-        .args(["-o", "-"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8_lossy(&out.stdout);
+    let text = run_ok(canekf().args([
+        "simulate",
+        "--start-time",
+        "1700000000",
+        "--duration",
+        "0.05",
+        "-o",
+        "-",
+    ]));
     assert!(text.starts_with("(1700000000.000000) can0 "), "{text}");
 }
 
@@ -260,29 +235,26 @@ fn truth_csv_errors_name_the_file_with_the_exit_codes_of_the_log_output() {
         ("/nonexistent/x.log", dir.path().join("t.csv")),
         (log.to_str().unwrap(), "/nonexistent/t.csv".into()),
     ] {
-        let out = canekf()
-            .args(["simulate", "--duration", "0.1", "-o", o, "--truth"])
-            .arg(&t)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{err}");
+        let err = run_fails(
+            canekf()
+                .args(["simulate", "--duration", "0.1", "-o", o, "--truth"])
+                .arg(&t),
+            2,
+        );
         assert!(err.contains("/nonexistent/"), "{err}");
     }
     // A full disk while writing: exit 1, naming the file.
     if std::path::Path::new("/dev/full").exists() {
-        let out = canekf()
-            .args([
+        let err = run_fails(
+            canekf().args([
                 "simulate",
                 "-o",
                 log.to_str().unwrap(),
                 "--truth",
                 "/dev/full",
-            ])
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(1), "{err}");
+            ]),
+            1,
+        );
         assert!(err.contains("writing /dev/full"), "{err}");
     }
 }
@@ -298,15 +270,14 @@ fn a_vehicle_too_stiff_to_integrate_is_an_input_error_not_a_hang() {
     ] {
         std::fs::write(&v, format!("{bad}\n")).unwrap();
         let t0 = std::time::Instant::now();
-        let out = canekf()
-            .args(["simulate", "-o"])
-            .arg(dir.path().join("x.log"))
-            .arg("--vehicle")
-            .arg(&v)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{bad}: {err}");
+        let err = run_fails(
+            canekf()
+                .args(["simulate", "-o"])
+                .arg(dir.path().join("x.log"))
+                .arg("--vehicle")
+                .arg(&v),
+            2,
+        );
         assert!(err.contains("too stiff"), "{bad}: {err}");
         assert!(
             t0.elapsed().as_secs() < 20,
@@ -315,20 +286,19 @@ fn a_vehicle_too_stiff_to_integrate_is_an_input_error_not_a_hang() {
         );
     }
     // A run that never brakes and would integrate for 10^9 s.
-    let out = canekf()
-        .args([
-            "simulate",
-            "--brake-onset",
-            "1e9",
-            "--duration",
-            "1e9",
-            "-o",
-        ])
-        .arg(dir.path().join("x.log"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
+    let err = run_fails(
+        canekf()
+            .args([
+                "simulate",
+                "--brake-onset",
+                "1e9",
+                "--duration",
+                "1e9",
+                "-o",
+            ])
+            .arg(dir.path().join("x.log")),
+        2,
+    );
     assert!(err.contains("duration_s 1000000000 s is too long"), "{err}");
 }
 
@@ -365,9 +335,7 @@ fn a_fatal_line_keeps_what_was_written_before_it() {
             .args(&args[1..])
             .arg(d(out))
             .arg("--strict");
-        let o = c.output().unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        let err = run_fails(&mut c, 2);
         assert!(err.contains("bad.log:101:"), "{args:?}: {err}");
         let written = std::fs::read_to_string(d(out)).unwrap();
         assert!(

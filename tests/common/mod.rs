@@ -36,6 +36,15 @@ pub fn run_ok(cmd: &mut Command) -> String {
     String::from_utf8(out.stdout).expect("utf-8 stdout")
 }
 
+/// Run a command that must fail with exit code `code` (and not panic); return its stderr.
+pub fn run_fails(cmd: &mut Command, code: i32) -> String {
+    let out = cmd.output().expect("spawn");
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(code), "{cmd:?}: {err}");
+    assert!(!err.contains("panicked"), "{cmd:?}: {err}");
+    err
+}
+
 /// Read a CSV into its header and rows of floats (non-numeric fields become NaN).
 pub fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
     let mut r = csv::Reader::from_path(path).expect("open csv");
