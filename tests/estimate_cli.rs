@@ -1,7 +1,7 @@
 //! `canekf estimate` on the sample logs: inputs, signal choices, bad lines.
 
 mod common;
-use common::{canekf, col, read_csv, run_ok};
+use common::{canekf, col, read_csv, run_fails, run_ok};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
@@ -10,6 +10,18 @@ fn sample(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("sample_logs")
         .join(name)
+}
+
+/// `canekf estimate LOG EXTRA… -o OUT`, which must succeed.
+fn estimate(log: &Path, extra: &[&str], out: &Path) {
+    run_ok(
+        canekf()
+            .arg("estimate")
+            .arg(log)
+            .args(extra)
+            .arg("-o")
+            .arg(out),
+    );
 }
 
 fn final_mass(track: &Path) -> f64 {
@@ -23,20 +35,8 @@ fn candump_asc_and_stdin_give_the_same_track() {
     let a = dir.path().join("a.csv");
     let b = dir.path().join("b.csv");
     let c = dir.path().join("c.csv");
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("dry-asphalt.log"))
-            .arg("-o")
-            .arg(&a),
-    );
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("dry-asphalt.asc"))
-            .arg("-o")
-            .arg(&b),
-    );
+    estimate(&sample("dry-asphalt.log"), &[], &a);
+    estimate(&sample("dry-asphalt.asc"), &[], &b);
     let mut child = canekf()
         .args(["estimate", "-", "-o"])
         .arg(&c)
@@ -63,25 +63,20 @@ fn brake_torque_signal_gives_the_same_mass_as_pressure() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("p.csv");
     let t = dir.path().join("t.csv");
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("wet-asphalt.log"))
-            .args(["--surface", "wet-asphalt", "-o"])
-            .arg(&p),
+    estimate(
+        &sample("wet-asphalt.log"),
+        &["--surface", "wet-asphalt"],
+        &p,
     );
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("wet-asphalt.log"))
-            .args([
-                "--surface",
-                "wet-asphalt",
-                "--brake-torque",
-                "Brake.BrakeTorque",
-                "-o",
-            ])
-            .arg(&t),
+    estimate(
+        &sample("wet-asphalt.log"),
+        &[
+            "--surface",
+            "wet-asphalt",
+            "--brake-torque",
+            "Brake.BrakeTorque",
+        ],
+        &t,
     );
     let (mp, mt) = (final_mass(&p), final_mass(&t));
     // Torque = 10 N·m/bar × pressure, quantised at 0.1 N·m instead of 0.01 bar: the same signal.
@@ -112,48 +107,38 @@ fn malformed_lines_are_reported_and_skipped_or_fatal_with_strict() {
     assert!(err.contains(&format!("{name}:102:")), "{err}");
     assert!(err.contains("lines rejected  1"), "{err}");
     let good = dir.path().join("good.csv");
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("dry-asphalt.log"))
-            .arg("-o")
-            .arg(&good),
-    );
+    estimate(&sample("dry-asphalt.log"), &[], &good);
     assert_eq!(
         std::fs::read(&track).unwrap(),
         std::fs::read(&good).unwrap()
     );
 
-    let out = canekf()
-        .args(["estimate", "--strict"])
-        .arg(&log)
-        .arg("-o")
-        .arg(&track)
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_fails(
+        canekf()
+            .args(["estimate", "--strict"])
+            .arg(&log)
+            .arg("-o")
+            .arg(&track),
+        2,
+    );
     assert!(err.contains(&format!("{name}:102:")), "{err}");
 }
 
 #[test]
 fn unknown_signal_and_wrong_dbc_are_input_errors() {
-    let out = canekf()
-        .arg("estimate")
-        .arg(sample("dry-asphalt.log"))
-        .args(["--wheel-speed", "WheelSpeeds.NoSuchSignal"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_fails(
+        canekf()
+            .arg("estimate")
+            .arg(sample("dry-asphalt.log"))
+            .args(["--wheel-speed", "WheelSpeeds.NoSuchSignal"]),
+        2,
+    );
     assert!(err.contains("NoSuchSignal"), "{err}");
 
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("other.log");
     std::fs::write(&log, "(1.000000) can0 123#00\n(1.010000) can0 123#01\n").unwrap();
-    let out = canekf().arg("estimate").arg(&log).output().unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_fails(canekf().arg("estimate").arg(&log), 2);
     assert!(
         err.contains("no frame of the wheel-speed or brake messages"),
         "{err}"
@@ -166,19 +151,11 @@ fn rpm_unit_override_scales_wheel_speed() {
     let dir = tempfile::tempdir().unwrap();
     let a = dir.path().join("a.csv");
     let b = dir.path().join("b.csv");
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("dry-asphalt.log"))
-            .arg("-o")
-            .arg(&a),
-    );
-    run_ok(
-        canekf()
-            .arg("estimate")
-            .arg(sample("dry-asphalt.log"))
-            .args(["--wheel-speed-unit", "rpm", "-o"])
-            .arg(&b),
+    estimate(&sample("dry-asphalt.log"), &[], &a);
+    estimate(
+        &sample("dry-asphalt.log"),
+        &["--wheel-speed-unit", "rpm"],
+        &b,
     );
     let (h, ra) = read_csv(&a);
     let (_, rb) = read_csv(&b);
