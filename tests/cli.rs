@@ -345,3 +345,22 @@ fn a_fatal_line_keeps_what_was_written_before_it() {
         );
     }
 }
+
+#[test]
+fn simulate_and_estimate_print_a_summary_unless_quiet() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.log");
+    let log = log.to_str().unwrap();
+    for (args, summary) in [
+        (vec!["simulate", "-o", log], "canekf simulate: "),
+        (vec!["estimate", log, "-o", "-"], "canekf estimate: "),
+    ] {
+        let o = canekf().args(&args).output().unwrap();
+        assert!(o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.starts_with(summary), "{args:?}: {err}");
+        let o = canekf().args(&args).arg("-q").output().unwrap();
+        assert!(o.status.success());
+        assert_eq!(String::from_utf8_lossy(&o.stderr), "", "{args:?} -q");
+    }
+}

@@ -95,6 +95,9 @@ pub struct Args {
     /// Timestamp of the first sample, in seconds (e.g. a Unix time).
     #[arg(long, value_name = "S", default_value_t = 0.0)]
     pub start_time: f64,
+    /// No summary on stderr.
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 fn parse_kind_value(s: &str) -> std::result::Result<(SensorKind, f64), String> {
@@ -347,6 +350,9 @@ pub fn run(a: &Args) -> Result<()> {
     }
     fin?;
     let summary = summary?;
+    if a.quiet {
+        return Ok(());
+    }
     eprintln!(
         "canekf simulate: {} on {} ({}), mass {} kg, v {:.2} → {:.2} m/s in {:.3} s; {} frames → {}{}",
         match cfg.brake {
