@@ -53,12 +53,23 @@ impl Vehicle {
                 .unwrap_or(1);
             Error::input(format!("{name}:{line}: {}", e.message()))
         })?;
-        v.validate()
-            .map_err(|m| Error::input(format!("{name}: {m}")))?;
+        v.validate().map_err(|(key, m)| {
+            // The line that sets the key (a bad value is always one the file gave).
+            let line = text.lines().position(|l| {
+                l.trim_start()
+                    .strip_prefix(key)
+                    .is_some_and(|r| r.trim_start().starts_with('='))
+            });
+            match line {
+                Some(i) => Error::input(format!("{name}:{}: {m}", i + 1)),
+                None => Error::input(format!("{name}: {m}")),
+            }
+        })?;
         Ok(v)
     }
 
-    fn validate(&self) -> std::result::Result<(), String> {
+    /// The first key whose value is not a positive number, with the message.
+    fn validate(&self) -> std::result::Result<(), (&'static str, String)> {
         let checks = [
             ("wheel_radius_m", self.wheel_radius_m),
             ("wheel_inertia_kg_m2", self.wheel_inertia_kg_m2),
@@ -68,7 +79,7 @@ impl Vehicle {
         ];
         for (k, v) in checks {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{k} must be a positive number, got {v}"));
+                return Err((k, format!("{k} must be a positive number, got {v}")));
             }
         }
         Ok(())
@@ -102,5 +113,19 @@ mod tests {
     #[test]
     fn negative_rejected() {
         assert!(Vehicle::parse("mass_kg = -1.0\n", "v.toml").is_err());
+    }
+
+    #[test]
+    fn bad_value_names_its_line() {
+        let text = "# my car\nmass_kg = 400.0\n  wheel_radius_m = 0.0\n";
+        let e = Vehicle::parse(text, "v.toml").unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "v.toml:3: wheel_radius_m must be a positive number, got 0"
+        );
+        let e = Vehicle::parse("mass_kg = nan\n", "v.toml")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "v.toml:1: mass_kg must be a positive number, got NaN");
     }
 }
