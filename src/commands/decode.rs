@@ -194,7 +194,6 @@ struct Decoder<'a> {
     /// Long: the text of one row (kept to reuse its allocation).
     scratch: String,
     short: Vec<ShortFrames>,
-    rows: u64,
     matched: u64,
 }
 
@@ -229,7 +228,6 @@ impl<'a> Decoder<'a> {
                     examples: Vec::new(),
                 })
                 .collect(),
-            rows: 0,
             matched: 0,
         }
     }
@@ -339,7 +337,6 @@ impl<'a> Decoder<'a> {
         if !any {
             return;
         }
-        self.rows += 1;
         line.extend_from_slice(t.as_bytes());
         for c in &self.cells {
             line.push(b',');
@@ -360,7 +357,6 @@ impl<'a> Decoder<'a> {
                 continue;
             };
             self.seen[c] = true;
-            self.rows += 1;
             let s = &m.signals[si];
             buf.clear();
             buf.push_str(t);
