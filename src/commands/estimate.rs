@@ -158,21 +158,29 @@ pub fn run(a: &Args) -> Result<()> {
     let fin = pipe.finish();
     result?;
     fin?;
+    // `<stdin>` for `-`, as in the reader's own messages.
+    let log = input.name().to_string();
     let read = input.finish()?;
     if pipe.stats.frames_decoded == 0 {
         return Err(Error::input(format!(
-            "{}: no frame of the wheel-speed or brake messages found ({} frames read)",
-            a.log, read.frames
+            "{log}: no frame of the wheel-speed or brake messages found ({} frames read)",
+            read.frames
         )));
     }
     if !a.quiet {
-        print_summary(a, &read, &pipe.stats, pipe.last.as_ref());
+        print_summary(&log, a.surface, &read, &pipe.stats, pipe.last.as_ref());
     }
     Ok(())
 }
 
-fn print_summary(a: &Args, r: &ReadStats, s: &Stats, last: Option<&crate::ekf::Estimate>) {
-    eprintln!("canekf estimate: {} (surface {})", a.log, a.surface);
+fn print_summary(
+    log: &str,
+    surface: Surface,
+    r: &ReadStats,
+    s: &Stats,
+    last: Option<&crate::ekf::Estimate>,
+) {
+    eprintln!("canekf estimate: {log} (surface {surface})");
     if let Some(e) = last {
         eprintln!("  final mass      {:.1} ± {:.1} kg (1σ)", e.mass, e.mass_sd);
         eprintln!(
