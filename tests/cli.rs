@@ -364,3 +364,26 @@ fn simulate_and_estimate_print_a_summary_unless_quiet() {
         assert_eq!(String::from_utf8_lossy(&o.stderr), "", "{args:?} -q");
     }
 }
+
+#[test]
+fn sensor_errors_use_the_command_line_spelling() {
+    let err = run_fails(
+        canekf().args(["simulate", "--sensors", "wheel-speeds,brake,brake"]),
+        2,
+    );
+    assert!(err.contains("sensor brake is listed twice"), "{err}");
+    let err = run_fails(
+        canekf().args([
+            "simulate",
+            "--sensors",
+            "wheel-speeds,accel",
+            "--rate",
+            "accel=20000",
+        ]),
+        2,
+    );
+    assert!(
+        err.contains("--rate for accel must be in (0, 10000] Hz"),
+        "{err}"
+    );
+}

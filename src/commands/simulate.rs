@@ -170,8 +170,9 @@ impl Args {
         for s in &c.sensors {
             if !(s.rate_hz > 0.0 && s.rate_hz <= 10_000.0) {
                 return Err(Error::input(format!(
-                    "--rate for {:?} must be in (0, 10000] Hz, got {}",
-                    s.kind, s.rate_hz
+                    "--rate for {} must be in (0, 10000] Hz, got {}",
+                    s.kind.name(),
+                    s.rate_hz
                 )));
             }
         }

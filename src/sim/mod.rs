@@ -253,18 +253,20 @@ impl SimConfig {
         for (i, s) in self.sensors.iter().enumerate() {
             if !(s.rate_hz.is_finite() && s.rate_hz > 0.0) {
                 return Err(format!(
-                    "sensor {:?}: rate_hz must be a positive number, got {}",
-                    s.kind, s.rate_hz
+                    "sensor {}: rate_hz must be a positive number, got {}",
+                    s.kind.name(),
+                    s.rate_hz
                 ));
             }
             if !(s.noise_sd.is_finite() && s.noise_sd >= 0.0) {
                 return Err(format!(
-                    "sensor {:?}: noise_sd must be a number ≥ 0, got {}",
-                    s.kind, s.noise_sd
+                    "sensor {}: noise_sd must be a number ≥ 0, got {}",
+                    s.kind.name(),
+                    s.noise_sd
                 ));
             }
             if self.sensors[..i].iter().any(|o| o.kind == s.kind) {
-                return Err(format!("sensor {:?} is listed twice", s.kind));
+                return Err(format!("sensor {} is listed twice", s.kind.name()));
             }
         }
         Ok(())

@@ -6,6 +6,16 @@ use super::rng::Rng;
 use super::{Sample, SensorKind, SensorSpec};
 
 impl SensorKind {
+    /// The name used on the command line (`--sensors`, `--rate KIND=HZ`).
+    pub fn name(self) -> &'static str {
+        match self {
+            SensorKind::WheelSpeeds => "wheel-speeds",
+            SensorKind::Brake => "brake",
+            SensorKind::VehicleSpeed => "vehicle-speed",
+            SensorKind::Accel => "accel",
+        }
+    }
+
     /// Default white-noise standard deviation in the sample's SI unit: σ_ω 0.2 rad/s,
     /// pressure 0.5 bar, v_ref 0.1 m/s, a_x 0.05 m/s².
     pub fn default_noise_sd(self) -> f64 {
@@ -118,5 +128,18 @@ impl SensorBank {
             }
         }
         emitted
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::ValueEnum;
+
+    #[test]
+    fn names_are_the_command_line_spellings() {
+        for k in SensorKind::value_variants() {
+            assert_eq!(k.to_possible_value().unwrap().get_name(), k.name());
+        }
     }
 }
