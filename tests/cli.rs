@@ -387,3 +387,23 @@ fn sensor_errors_use_the_command_line_spelling() {
         "{err}"
     );
 }
+
+#[test]
+fn an_unknown_output_suffix_names_the_flag_that_overrides_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run.txt");
+    let err = run_fails(canekf().args(["simulate", "-o"]).arg(&out), 2);
+    assert!(
+        err.contains("run.txt: unknown log suffix") && err.contains("--format"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    run_ok(
+        canekf()
+            .args(["simulate", "--format", "asc", "-q", "-o"])
+            .arg(&out),
+    );
+    assert!(std::fs::read_to_string(&out).unwrap().starts_with("date "));
+    let err = run_fails(canekf().args(["convert", "x.log"]).arg(&out), 2);
+    assert!(err.contains("--to"), "{err}");
+}

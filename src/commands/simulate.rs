@@ -286,6 +286,12 @@ pub fn run(a: &Args) -> Result<()> {
     let vehicle = Vehicle::load(a.vehicle.as_deref())?;
     let cfg = a.config(&vehicle)?;
     let mut enc = Encoder::new()?;
+    if a.format.is_none() && a.output != "-" && Format::from_path(&a.output).is_none() {
+        return Err(Error::input(format!(
+            "{}: unknown log suffix (use .log for candump or .asc for Vector ASC, or --format)",
+            a.output
+        )));
+    }
     let mut log: Box<dyn LogWriter> = logfmt::create(&a.output, a.format)?;
     let truth_name = a.truth.as_ref().map(|p| p.display().to_string());
     let mut truth = match &a.truth {
