@@ -407,3 +407,17 @@ fn an_unknown_output_suffix_names_the_flag_that_overrides_it() {
     let err = run_fails(canekf().args(["convert", "x.log"]).arg(&out), 2);
     assert!(err.contains("--to"), "{err}");
 }
+
+#[test]
+fn truth_can_go_to_standard_output_when_the_log_goes_to_a_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.log");
+    let file = dir.path().join("truth.csv");
+    let args = ["simulate", "-q", "--duration", "1", "-o"];
+    run_ok(canekf().args(args).arg(&log).arg("--truth").arg(&file));
+    let stdout = run_ok(canekf().args(args).arg(&log).args(["--truth", "-"]));
+    assert_eq!(stdout, std::fs::read_to_string(&file).unwrap());
+    assert!(stdout.starts_with("t,omega,v,slip,mu,mass,"), "{stdout}");
+    let err = run_fails(canekf().args(["simulate", "-o", "-", "--truth", "-"]), 2);
+    assert!(err.contains("standard output"), "{err}");
+}

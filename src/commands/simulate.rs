@@ -35,7 +35,7 @@ pub struct Args {
     /// Output log format, overriding the suffix.
     #[arg(long, value_enum)]
     pub format: Option<Format>,
-    /// Ground-truth CSV.
+    /// Ground-truth CSV; `-` is standard output (then give -o a file).
     #[arg(long, value_name = "FILE")]
     pub truth: Option<PathBuf>,
     /// Road surface.
@@ -292,13 +292,26 @@ pub fn run(a: &Args) -> Result<()> {
             a.output
         )));
     }
+    let truth_to_stdout = a.truth.as_deref() == Some(std::path::Path::new("-"));
+    if truth_to_stdout && a.output == "-" {
+        return Err(Error::input(
+            "--truth - and -o - cannot both go to standard output: give one a file",
+        ));
+    }
     let mut log: Box<dyn LogWriter> = logfmt::create(&a.output, a.format)?;
-    let truth_name = a.truth.as_ref().map(|p| p.display().to_string());
+    let truth_name = a.truth.as_ref().map(|p| match truth_to_stdout {
+        true => "standard output".to_string(),
+        false => p.display().to_string(),
+    });
     let mut truth = match &a.truth {
-        Some(p) => Some(csv::Writer::from_writer(
-            std::fs::File::create(p)
-                .map_err(|e| Error::io(format!("creating {}", p.display()), e))?,
-        )),
+        Some(p) => Some(csv::Writer::from_writer(if truth_to_stdout {
+            Box::new(std::io::stdout()) as Box<dyn std::io::Write>
+        } else {
+            Box::new(
+                std::fs::File::create(p)
+                    .map_err(|e| Error::io(format!("creating {}", p.display()), e))?,
+            )
+        })),
         None => None,
     };
     let truth_err_of = |e: std::io::Error| {
