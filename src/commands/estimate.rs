@@ -83,7 +83,7 @@ pub struct Args {
     /// Output track CSV; `-` is standard output.
     #[arg(short, long, value_name = "FILE", default_value = "-")]
     pub output: String,
-    /// No progress bar and no summary.
+    /// No progress bar and no summary (there is no bar when the track goes to standard output).
     #[arg(short, long)]
     pub quiet: bool,
 }
@@ -144,7 +144,7 @@ pub fn run(a: &Args) -> Result<()> {
         vehicle.wheel_radius_m,
     )?;
     let estimator = make_estimator(&vehicle, a.surface)?;
-    let mut input = Input::open(&a.log, &a.input)?.with_progress(!a.quiet);
+    let mut input = Input::open(&a.log, &a.input)?.with_progress(!a.quiet && a.output != "-");
     let mut pipe = Pipeline::new(decoder, estimator);
     pipe.sinks.push(Box::new(CsvTrack::create(&a.output)?));
 
