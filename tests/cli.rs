@@ -421,3 +421,23 @@ fn truth_can_go_to_standard_output_when_the_log_goes_to_a_file() {
     let err = run_fails(canekf().args(["simulate", "-o", "-", "--truth", "-"]), 2);
     assert!(err.contains("standard output"), "{err}");
 }
+
+#[test]
+fn info_counts_frames_per_bus_beyond_the_interned_names() {
+    // The readers share one name per bus for the first 256 buses; later ones are counted by
+    // name.
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("many.log");
+    let mut text = String::new();
+    for i in 0..300 {
+        text.push_str(&format!("({i}.000000) vcan{i} 123#11\n"));
+    }
+    text.push_str("(301.000000) vcan299 123#11\n(302.000000) vcan0 123#11\n");
+    std::fs::write(&log, text).unwrap();
+    let out = run_ok(canekf().arg("info").arg(&log).arg("--no-ids"));
+    let buses = out.lines().find(|l| l.starts_with("buses:")).unwrap();
+    assert_eq!(buses.matches(" frames)").count(), 300, "{buses}");
+    assert!(buses.contains("vcan0 (2 frames)"), "{buses}");
+    assert!(buses.contains("vcan299 (2 frames)"), "{buses}");
+    assert!(buses.contains("vcan298 (1 frames)"), "{buses}");
+}

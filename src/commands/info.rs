@@ -46,6 +46,7 @@ struct Summary {
     backwards: u64,
     last: u64,
     per_channel: Vec<(std::sync::Arc<str>, u64)>,
+    channel_index: HashMap<std::sync::Arc<str>, usize>,
     per_id: HashMap<(usize, bool, u32), IdStat>,
 }
 
@@ -74,15 +75,23 @@ pub fn run(a: &Args) -> Result<()> {
         s.last = rec.t_ns;
         s.min = s.min.min(rec.t_ns);
         s.max = s.max.max(rec.t_ns);
+        // The readers hand out one shared name per bus (for the first 256 buses), so a pointer
+        // comparison finds it; a log with more names than that is looked up by name, not by a
+        // linear scan per frame.
         let ci = match s
             .per_channel
             .iter()
-            .position(|(c, _)| std::sync::Arc::ptr_eq(c, &rec.channel) || *c == rec.channel)
+            .take(256)
+            .position(|(c, _)| std::sync::Arc::ptr_eq(c, &rec.channel))
         {
             Some(i) => i,
             None => {
-                s.per_channel.push((rec.channel.clone(), 0));
-                s.per_channel.len() - 1
+                let next = s.per_channel.len();
+                let i = *s.channel_index.entry(rec.channel.clone()).or_insert(next);
+                if i == next {
+                    s.per_channel.push((rec.channel.clone(), 0));
+                }
+                i
             }
         };
         s.per_channel[ci].1 += 1;
