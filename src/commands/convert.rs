@@ -3,6 +3,7 @@
 
 use crate::error::{Error, Result};
 use crate::logfmt::{self, Format, Input, InputArgs};
+use std::collections::HashMap;
 use std::sync::Arc;
 
 const EXAMPLES: &str = "\
@@ -67,22 +68,17 @@ pub fn run(a: &Args) -> Result<()> {
     let werr = |e: std::io::Error| Error::io(format!("writing {}", a.output), e);
     // ASC channel numbers become candump interfaces: the name the file records, else the way
     // asc2log names them (N → can{N-1}).
-    let mut renamed: Vec<(Arc<str>, Arc<str>)> = Vec::new();
+    let mut renamed: HashMap<Arc<str>, Arc<str>> = HashMap::new();
     let result = (|| -> Result<()> {
         while let Some(mut rec) = input.next_record()? {
             if to == Format::Candump && rec.channel.bytes().all(|c| c.is_ascii_digit()) {
-                let name = match renamed.iter().find(|(k, _)| *k == rec.channel) {
-                    Some((_, v)) => v.clone(),
-                    None => {
-                        let n: u64 = rec.channel.parse().unwrap_or(1);
-                        let v: Arc<str> = input
-                            .interface_name(&rec.channel)
-                            .unwrap_or_else(|| Arc::from(format!("can{}", n.saturating_sub(1))));
-                        renamed.push((rec.channel.clone(), v.clone()));
-                        v
-                    }
-                };
-                rec.channel = name;
+                let name = renamed.entry(rec.channel.clone()).or_insert_with(|| {
+                    let n: u64 = rec.channel.parse().unwrap_or(1);
+                    input
+                        .interface_name(&rec.channel)
+                        .unwrap_or_else(|| Arc::from(format!("can{}", n.saturating_sub(1))))
+                });
+                rec.channel = name.clone();
             }
             out.write(&rec).map_err(werr)?;
         }
