@@ -1,7 +1,7 @@
 //! The command line: help with examples, exit codes, error messages.
 
 mod common;
-use common::canekf;
+use common::{canekf, run_fails, run_ok};
 
 #[test]
 fn every_subcommand_help_shows_an_example() {
@@ -51,27 +51,15 @@ fn estimate_help_prints_vehicle_defaults() {
 
 #[test]
 fn bad_usage_exits_2() {
-    let out = canekf().args(["estimate"]).output().unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let out = canekf()
-        .args(["simulate", "--surface", "ice"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    run_fails(canekf().args(["estimate"]), 2);
+    let err = run_fails(canekf().args(["simulate", "--surface", "ice"]), 2);
     assert!(err.contains("dry-asphalt"), "{err}");
 }
 
 #[test]
 fn missing_log_is_a_clear_input_error() {
-    let out = canekf()
-        .args(["estimate", "/nonexistent/run.log"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_fails(canekf().args(["estimate", "/nonexistent/run.log"]), 2);
     assert!(err.contains("/nonexistent/run.log"), "{err}");
-    assert!(!err.contains("panicked"), "{err}");
 }
 
 #[test]
@@ -79,26 +67,23 @@ fn bad_vehicle_file_names_file_and_line() {
     let dir = tempfile::tempdir().unwrap();
     let v = dir.path().join("car.toml");
     std::fs::write(&v, "mass_kg = 300.0\nwheel_radius_m = \"big\"\n").unwrap();
-    let out = canekf()
-        .args(["simulate", "-o"])
-        .arg(dir.path().join("x.log"))
-        .arg("--vehicle")
-        .arg(&v)
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_fails(
+        canekf()
+            .args(["simulate", "-o"])
+            .arg(dir.path().join("x.log"))
+            .arg("--vehicle")
+            .arg(&v),
+        2,
+    );
     assert!(err.contains("car.toml:2:"), "{err}");
 }
 
 #[test]
 fn bad_sensor_option_is_usage_error() {
-    let out = canekf()
-        .args(["simulate", "--noise", "wheel-speeds=abc"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_fails(
+        canekf().args(["simulate", "--noise", "wheel-speeds=abc"]),
+        2,
+    );
     assert!(err.contains("not a number"), "{err}");
 }
 
@@ -106,34 +91,24 @@ fn bad_sensor_option_is_usage_error() {
 fn start_time_beyond_u64_nanoseconds_is_an_input_error_not_a_panic() {
     let dir = tempfile::tempdir().unwrap();
     for t in ["1e300", "2e10", "18000000000"] {
-        let out = canekf()
-            .args(["simulate", "--start-time", t, "-o"])
-            .arg(dir.path().join("x.log"))
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "--start-time {t}: {err}");
+        let err = run_fails(
+            canekf()
+                .args(["simulate", "--start-time", t, "-o"])
+                .arg(dir.path().join("x.log")),
+            2,
+        );
         assert!(err.contains("--start-time"), "{err}");
-        assert!(!err.contains("panicked"), "{err}");
     }
     // A Unix time is fine.
-    let out = canekf()
-        .args([
-            "simulate",
-            "--start-time",
-            "1700000000",
-            "--duration",
-            "0.05",
-        ])
-        .args(["-o", "-"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8_lossy(&out.stdout);
+    let text = run_ok(canekf().args([
+        "simulate",
+        "--start-time",
+        "1700000000",
+        "--duration",
+        "0.05",
+        "-o",
+        "-",
+    ]));
     assert!(text.starts_with("(1700000000.000000) can0 "), "{text}");
 }
 
@@ -260,29 +235,26 @@ fn truth_csv_errors_name_the_file_with_the_exit_codes_of_the_log_output() {
         ("/nonexistent/x.log", dir.path().join("t.csv")),
         (log.to_str().unwrap(), "/nonexistent/t.csv".into()),
     ] {
-        let out = canekf()
-            .args(["simulate", "--duration", "0.1", "-o", o, "--truth"])
-            .arg(&t)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{err}");
+        let err = run_fails(
+            canekf()
+                .args(["simulate", "--duration", "0.1", "-o", o, "--truth"])
+                .arg(&t),
+            2,
+        );
         assert!(err.contains("/nonexistent/"), "{err}");
     }
     // A full disk while writing: exit 1, naming the file.
     if std::path::Path::new("/dev/full").exists() {
-        let out = canekf()
-            .args([
+        let err = run_fails(
+            canekf().args([
                 "simulate",
                 "-o",
                 log.to_str().unwrap(),
                 "--truth",
                 "/dev/full",
-            ])
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(1), "{err}");
+            ]),
+            1,
+        );
         assert!(err.contains("writing /dev/full"), "{err}");
     }
 }
@@ -298,15 +270,14 @@ fn a_vehicle_too_stiff_to_integrate_is_an_input_error_not_a_hang() {
     ] {
         std::fs::write(&v, format!("{bad}\n")).unwrap();
         let t0 = std::time::Instant::now();
-        let out = canekf()
-            .args(["simulate", "-o"])
-            .arg(dir.path().join("x.log"))
-            .arg("--vehicle")
-            .arg(&v)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{bad}: {err}");
+        let err = run_fails(
+            canekf()
+                .args(["simulate", "-o"])
+                .arg(dir.path().join("x.log"))
+                .arg("--vehicle")
+                .arg(&v),
+            2,
+        );
         assert!(err.contains("too stiff"), "{bad}: {err}");
         assert!(
             t0.elapsed().as_secs() < 20,
@@ -314,4 +285,159 @@ fn a_vehicle_too_stiff_to_integrate_is_an_input_error_not_a_hang() {
             t0.elapsed()
         );
     }
+    // A run that never brakes and would integrate for 10^9 s.
+    let err = run_fails(
+        canekf()
+            .args([
+                "simulate",
+                "--brake-onset",
+                "1e9",
+                "--duration",
+                "1e9",
+                "-o",
+            ])
+            .arg(dir.path().join("x.log")),
+        2,
+    );
+    assert!(err.contains("duration_s 1000000000 s is too long"), "{err}");
+}
+
+#[test]
+fn a_fatal_line_keeps_what_was_written_before_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let st = canekf()
+        .args(["simulate", "-o", &d("run.log")])
+        .output()
+        .unwrap();
+    assert!(st.status.success());
+    let text = std::fs::read_to_string(d("run.log")).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    // 100 good frames (50 wheel-speed + 50 brake), then a broken line, then the rest.
+    let broken = format!(
+        "{}\n(garbage\n{}\n",
+        lines[..100].join("\n"),
+        lines[100..].join("\n")
+    );
+    std::fs::write(d("bad.log"), broken).unwrap();
+    for (args, out, at_least) in [
+        (
+            vec!["decode", "-s", "WheelSpeeds.WheelSpeed_FL", "-o"],
+            "ws.csv",
+            51,
+        ),
+        (vec!["estimate", "-q", "-o"], "track.csv", 51),
+        (vec!["convert"], "out.log", 100),
+    ] {
+        let mut c = canekf();
+        c.args(&args[..1])
+            .arg(d("bad.log"))
+            .args(&args[1..])
+            .arg(d(out))
+            .arg("--strict");
+        let err = run_fails(&mut c, 2);
+        assert!(err.contains("bad.log:101:"), "{args:?}: {err}");
+        let written = std::fs::read_to_string(d(out)).unwrap();
+        assert!(
+            written.lines().count() >= at_least,
+            "{args:?}: only {} lines kept",
+            written.lines().count()
+        );
+    }
+}
+
+#[test]
+fn simulate_and_estimate_print_a_summary_unless_quiet() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.log");
+    let log = log.to_str().unwrap();
+    for (args, summary) in [
+        (vec!["simulate", "-o", log], "canekf simulate: "),
+        (vec!["estimate", log, "-o", "-"], "canekf estimate: "),
+    ] {
+        let o = canekf().args(&args).output().unwrap();
+        assert!(o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.starts_with(summary), "{args:?}: {err}");
+        let o = canekf().args(&args).arg("-q").output().unwrap();
+        assert!(o.status.success());
+        assert_eq!(String::from_utf8_lossy(&o.stderr), "", "{args:?} -q");
+    }
+}
+
+#[test]
+fn sensor_errors_use_the_command_line_spelling() {
+    let err = run_fails(
+        canekf().args(["simulate", "--sensors", "wheel-speeds,brake,brake"]),
+        2,
+    );
+    assert!(err.contains("sensor brake is listed twice"), "{err}");
+    let err = run_fails(
+        canekf().args([
+            "simulate",
+            "--sensors",
+            "wheel-speeds,accel",
+            "--rate",
+            "accel=20000",
+        ]),
+        2,
+    );
+    assert!(
+        err.contains("--rate for accel must be in (0, 10000] Hz"),
+        "{err}"
+    );
+}
+
+#[test]
+fn an_unknown_output_suffix_names_the_flag_that_overrides_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run.txt");
+    let err = run_fails(canekf().args(["simulate", "-o"]).arg(&out), 2);
+    assert!(
+        err.contains("run.txt: unknown log suffix") && err.contains("--format"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    run_ok(
+        canekf()
+            .args(["simulate", "--format", "asc", "-q", "-o"])
+            .arg(&out),
+    );
+    assert!(std::fs::read_to_string(&out).unwrap().starts_with("date "));
+    let err = run_fails(canekf().args(["convert", "x.log"]).arg(&out), 2);
+    assert!(err.contains("--to"), "{err}");
+}
+
+#[test]
+fn truth_can_go_to_standard_output_when_the_log_goes_to_a_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.log");
+    let file = dir.path().join("truth.csv");
+    let args = ["simulate", "-q", "--duration", "1", "-o"];
+    run_ok(canekf().args(args).arg(&log).arg("--truth").arg(&file));
+    let stdout = run_ok(canekf().args(args).arg(&log).args(["--truth", "-"]));
+    assert_eq!(stdout, std::fs::read_to_string(&file).unwrap());
+    assert!(stdout.starts_with("t,omega,v,slip,mu,mass,"), "{stdout}");
+    let err = run_fails(canekf().args(["simulate", "-o", "-", "--truth", "-"]), 2);
+    assert!(err.contains("standard output"), "{err}");
+}
+
+#[test]
+fn info_counts_frames_per_bus_beyond_the_interned_names() {
+    // The readers share one name per bus for the first 256 buses; later ones are counted by
+    // name.
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("many.log");
+    let mut text = String::new();
+    for i in 0..300 {
+        text.push_str(&format!("({i}.000000) vcan{i} 123#11\n"));
+    }
+    text.push_str("(301.000000) vcan299 123#11\n(302.000000) vcan0 123#11\n");
+    std::fs::write(&log, text).unwrap();
+    let out = run_ok(canekf().arg("info").arg(&log).arg("--no-ids"));
+    let buses = out.lines().find(|l| l.starts_with("buses:")).unwrap();
+    assert_eq!(buses.matches(" frames)").count(), 300, "{buses}");
+    assert!(buses.contains("vcan0 (2 frames)"), "{buses}");
+    assert!(buses.contains("vcan299 (2 frames)"), "{buses}");
+    assert!(buses.contains("vcan298 (1 frames)"), "{buses}");
 }

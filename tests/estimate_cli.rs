@@ -1,7 +1,7 @@
 //! `canekf estimate` on the sample logs: inputs, signal choices, bad lines.
 
 mod common;
-use common::{canekf, col, read_csv, run_ok};
+use common::{canekf, col, read_csv, run_fails, run_ok};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
@@ -115,36 +115,32 @@ fn malformed_lines_are_reported_and_skipped_or_fatal_with_strict() {
         std::fs::read(&good).unwrap()
     );
 
-    let out = canekf()
-        .args(["estimate", "--strict"])
-        .arg(&log)
-        .arg("-o")
-        .arg(&track)
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_fails(
+        canekf()
+            .args(["estimate", "--strict"])
+            .arg(&log)
+            .arg("-o")
+            .arg(&track),
+        2,
+    );
     assert!(err.contains(&format!("{name}:102:")), "{err}");
 }
 
 #[test]
 fn unknown_signal_and_wrong_dbc_are_input_errors() {
-    let out = canekf()
-        .arg("estimate")
-        .arg(sample("dry-asphalt.log"))
-        .args(["--wheel-speed", "WheelSpeeds.NoSuchSignal"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_fails(
+        canekf()
+            .arg("estimate")
+            .arg(sample("dry-asphalt.log"))
+            .args(["--wheel-speed", "WheelSpeeds.NoSuchSignal"]),
+        2,
+    );
     assert!(err.contains("NoSuchSignal"), "{err}");
 
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("other.log");
     std::fs::write(&log, "(1.000000) can0 123#00\n(1.010000) can0 123#01\n").unwrap();
-    let out = canekf().arg("estimate").arg(&log).output().unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_fails(canekf().arg("estimate").arg(&log), 2);
     assert!(
         err.contains("no frame of the wheel-speed or brake messages"),
         "{err}"

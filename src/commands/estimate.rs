@@ -53,7 +53,7 @@ pub struct Args {
     /// Output track CSV; `-` is standard output.
     #[arg(short, long, value_name = "FILE", default_value = "-")]
     pub output: String,
-    /// No progress bar and no summary.
+    /// No progress bar and no summary (there is no bar when the track goes to standard output).
     #[arg(short, long)]
     pub quiet: bool,
 }
@@ -64,7 +64,7 @@ pub fn run(a: &Args) -> Result<()> {
     if a.smooth && !estimator.enable_smoothing() {
         return Err(Error::input("this filter cannot smooth (--smooth)"));
     }
-    let mut input = Input::open(&a.log, &a.input)?.with_progress(!a.quiet);
+    let mut input = Input::open(&a.log, &a.input)?.with_progress(!a.quiet && a.output != "-");
     let mut pipe = Pipeline::new(decoder, estimator);
     let track = CsvTrack::create(&a.output)?;
     let mut smoothed_track = if a.smooth {
@@ -92,11 +92,13 @@ pub fn run(a: &Args) -> Result<()> {
     let fin = pipe.finish();
     result?;
     fin?;
+    // `<stdin>` for `-`, as in the reader's own messages.
+    let log = input.name().to_string();
     let read = input.finish()?;
     if pipe.stats.frames_decoded == 0 {
         return Err(Error::input(format!(
-            "{}: no frame of the wheel-speed or brake messages found ({} frames read)",
-            a.log, read.frames
+            "{log}: no frame of the wheel-speed or brake messages found ({} frames read)",
+            read.frames
         )));
     }
     if let Some(t) = smoothed_track.as_mut() {
@@ -109,12 +111,19 @@ pub fn run(a: &Args) -> Result<()> {
     }
     let fs = pipe.estimator.summary();
     if let (Some(f), Some(p)) = (summary_file, &a.summary) {
-        let json = summary_json(a, &read, &pipe.stats, &fs, started.elapsed().as_secs_f64());
+        let json = summary_json(
+            a,
+            &log,
+            &read,
+            &pipe.stats,
+            &fs,
+            started.elapsed().as_secs_f64(),
+        );
         serde_json::to_writer_pretty(std::io::BufWriter::new(f), &json)
             .map_err(|e| Error::other(format!("writing {}: {e}", p.display())))?;
     }
     if !a.quiet {
-        print_summary(a, &read, &pipe.stats, &fs, pipe.last.as_ref());
+        print_summary(a, &log, &read, &pipe.stats, &fs, pipe.last.as_ref());
     }
     Ok(())
 }
@@ -135,14 +144,21 @@ fn event_json(e: &BrakeEvent) -> serde_json::Value {
 }
 
 /// The `--summary` JSON document.
-fn summary_json(a: &Args, r: &ReadStats, s: &Stats, f: &Summary, wall_s: f64) -> serde_json::Value {
+fn summary_json(
+    a: &Args,
+    log: &str,
+    r: &ReadStats,
+    s: &Stats,
+    f: &Summary,
+    wall_s: f64,
+) -> serde_json::Value {
     let p: serde_json::Map<String, serde_json::Value> = Surface::ALL
         .iter()
         .zip(f.p_surface)
         .map(|(k, v)| (k.name().to_string(), serde_json::json!(v)))
         .collect();
     serde_json::json!({
-        "log": a.log,
+        "log": log,
         "filter": a.model.filter.name(),
         "mass": f.mass,
         "mass_sd": f.mass_sd,
@@ -164,6 +180,7 @@ fn summary_json(a: &Args, r: &ReadStats, s: &Stats, f: &Summary, wall_s: f64) ->
 
 fn print_summary(
     a: &Args,
+    log: &str,
     r: &ReadStats,
     s: &Stats,
     f: &Summary,
@@ -171,7 +188,7 @@ fn print_summary(
 ) {
     eprintln!(
         "canekf estimate: {} ({} filter)",
-        a.log,
+        log,
         a.model.filter_label()
     );
     if let Some(e) = last {

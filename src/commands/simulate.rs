@@ -35,7 +35,7 @@ pub struct Args {
     /// Output log format, overriding the suffix.
     #[arg(long, value_enum)]
     pub format: Option<Format>,
-    /// Ground-truth CSV.
+    /// Ground-truth CSV; `-` is standard output (then give -o a file).
     #[arg(long, value_name = "FILE")]
     pub truth: Option<PathBuf>,
     /// Road surface.
@@ -95,6 +95,9 @@ pub struct Args {
     /// Timestamp of the first sample, in seconds (e.g. a Unix time).
     #[arg(long, value_name = "S", default_value_t = 0.0)]
     pub start_time: f64,
+    /// No summary on stderr.
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 fn parse_kind_value(s: &str) -> std::result::Result<(SensorKind, f64), String> {
@@ -167,8 +170,9 @@ impl Args {
         for s in &c.sensors {
             if !(s.rate_hz > 0.0 && s.rate_hz <= 10_000.0) {
                 return Err(Error::input(format!(
-                    "--rate for {:?} must be in (0, 10000] Hz, got {}",
-                    s.kind, s.rate_hz
+                    "--rate for {} must be in (0, 10000] Hz, got {}",
+                    s.kind.name(),
+                    s.rate_hz
                 )));
             }
         }
@@ -282,13 +286,32 @@ pub fn run(a: &Args) -> Result<()> {
     let vehicle = Vehicle::load(a.vehicle.as_deref())?;
     let cfg = a.config(&vehicle)?;
     let mut enc = Encoder::new()?;
+    if a.format.is_none() && a.output != "-" && Format::from_path(&a.output).is_none() {
+        return Err(Error::input(format!(
+            "{}: unknown log suffix (use .log for candump or .asc for Vector ASC, or --format)",
+            a.output
+        )));
+    }
+    let truth_to_stdout = a.truth.as_deref() == Some(std::path::Path::new("-"));
+    if truth_to_stdout && a.output == "-" {
+        return Err(Error::input(
+            "--truth - and -o - cannot both go to standard output: give one a file",
+        ));
+    }
     let mut log: Box<dyn LogWriter> = logfmt::create(&a.output, a.format)?;
-    let truth_name = a.truth.as_ref().map(|p| p.display().to_string());
+    let truth_name = a.truth.as_ref().map(|p| match truth_to_stdout {
+        true => "standard output".to_string(),
+        false => p.display().to_string(),
+    });
     let mut truth = match &a.truth {
-        Some(p) => Some(csv::Writer::from_writer(
-            std::fs::File::create(p)
-                .map_err(|e| Error::io(format!("creating {}", p.display()), e))?,
-        )),
+        Some(p) => Some(csv::Writer::from_writer(if truth_to_stdout {
+            Box::new(std::io::stdout()) as Box<dyn std::io::Write>
+        } else {
+            Box::new(
+                std::fs::File::create(p)
+                    .map_err(|e| Error::io(format!("creating {}", p.display()), e))?,
+            )
+        })),
         None => None,
     };
     let truth_err_of = |e: std::io::Error| {
@@ -347,6 +370,9 @@ pub fn run(a: &Args) -> Result<()> {
     }
     fin?;
     let summary = summary?;
+    if a.quiet {
+        return Ok(());
+    }
     eprintln!(
         "canekf simulate: {} on {} ({}), mass {} kg, v {:.2} → {:.2} m/s in {:.3} s; {} frames → {}{}",
         match cfg.brake {

@@ -253,18 +253,20 @@ impl SimConfig {
         for (i, s) in self.sensors.iter().enumerate() {
             if !(s.rate_hz.is_finite() && s.rate_hz > 0.0) {
                 return Err(format!(
-                    "sensor {:?}: rate_hz must be a positive number, got {}",
-                    s.kind, s.rate_hz
+                    "sensor {}: rate_hz must be a positive number, got {}",
+                    s.kind.name(),
+                    s.rate_hz
                 ));
             }
             if !(s.noise_sd.is_finite() && s.noise_sd >= 0.0) {
                 return Err(format!(
-                    "sensor {:?}: noise_sd must be a number ≥ 0, got {}",
-                    s.kind, s.noise_sd
+                    "sensor {}: noise_sd must be a number ≥ 0, got {}",
+                    s.kind.name(),
+                    s.noise_sd
                 ));
             }
             if self.sensors[..i].iter().any(|o| o.kind == s.kind) {
-                return Err(format!("sensor {:?} is listed twice", s.kind));
+                return Err(format!("sensor {} is listed twice", s.kind.name()));
             }
         }
         Ok(())
@@ -360,8 +362,18 @@ pub fn run(
     });
     let steps = cfg.duration_s * a_max.max(1.0 / cfg.dt);
     if steps.is_nan() || steps > MAX_STEPS {
+        let why = if a_max.is_nan() || a_max > 1.0 / cfg.dt {
+            format!(
+                "the wheel mode is too stiff to integrate (rate {a_max:e} 1/s at {v_low} m/s); check wheel_radius_m, wheel_inertia_kg_m2 and the mass"
+            )
+        } else {
+            format!(
+                "duration_s {} s is too long for steps of {} s",
+                cfg.duration_s, cfg.dt
+            )
+        };
         return Err(Error::input(format!(
-            "simulation settings: the wheel mode is too stiff to integrate (rate {a_max:e} 1/s at {v_low} m/s: up to {steps:e} RK4 steps, at most {MAX_STEPS:e}); check wheel_radius_m, wheel_inertia_kg_m2 and the mass"
+            "simulation settings: {why}: up to {steps:e} RK4 steps, at most {MAX_STEPS:e}"
         )));
     }
     let mut sim = Simulator::new(cfg, plant);
