@@ -3,12 +3,14 @@
 //! For every surface, N runs with independent sensor noise, an initial mass guess drawn
 //! uniformly within ±30 % of the truth and a true friction scale drawn from 0.9–1.1; the
 //! samples go straight into the filter (no CAN in between). Prints a table (or JSON) of mass
-//! RMSE / 95th percentile at 0.5, 1 and 2 s after brake onset and at the end, classification
-//! accuracy, μ/v/λ RMSE and the NEES/NIS pass fractions.
+//! RMSE / 95th percentile at 0.5, 1 and 2 s after brake onset and at the end, the time for
+//! the mass error to enter and stay within ±2 %, classification accuracy, μ/v/λ RMSE and the NEES/NIS pass fractions.
 
 use crate::ekf::bank::BankConfig;
 use crate::ekf::paper::PaperConfig;
-use crate::ekf::validate::{FilterChoice, MASS_TIMES, Metrics, RunSpec, evaluate, run_one};
+use crate::ekf::validate::{
+    FilterChoice, MASS_TIMES, Metrics, RunSpec, SETTLE_BAND_PCT, evaluate, run_one,
+};
 use crate::error::{Error, Result};
 use crate::sim::rng::Rng;
 use crate::sim::{SensorKind, SensorSpec};
@@ -196,12 +198,13 @@ fn print_table(a: &Args, rows: &[Row]) {
         }
     );
     println!(
-        "{:<12} {:>22} {:>22} {:>22} {:>22} {:>6} {:>6} {:>6} {:>6} {:>7} {:>5} {:>5} {:>6}",
+        "{:<12} {:>22} {:>22} {:>22} {:>22} {:>18} {:>6} {:>6} {:>6} {:>6} {:>7} {:>5} {:>5} {:>6}",
         "surface",
         format!("mass@{}s RMSE/p95 %", MASS_TIMES[0]),
         format!("mass@{}s", MASS_TIMES[1]),
         format!("mass@{}s", MASS_TIMES[2]),
         "mass@end",
+        format!("±{SETTLE_BAND_PCT}% s med/p95/nev"),
         "cls.5",
         "clsEnd",
         "μ RMSE",
@@ -214,13 +217,21 @@ fn print_table(a: &Args, rows: &[Row]) {
     for r in rows {
         let m = &r.metrics;
         let mass = |k: usize| format!("{:.3} / {:.3}", m.mass_rmse_pct[k], m.mass_p95_pct[k]);
+        let time = |t: Option<f64>| t.map_or_else(|| "never".to_string(), |t| format!("{t:.2}"));
+        let settle = format!(
+            "{} / {} / {}",
+            time(m.settle_median_s),
+            time(m.settle_p95_s),
+            m.settle_never
+        );
         println!(
-            "{:<12} {:>22} {:>22} {:>22} {:>22} {:>6.3} {:>6.3} {:>6.4} {:>6.3} {:>7.4} {:>5.2} {:>5.2} {:>3}/{:<2}",
+            "{:<12} {:>22} {:>22} {:>22} {:>22} {:>18} {:>6.3} {:>6.3} {:>6.4} {:>6.3} {:>7.4} {:>5.2} {:>5.2} {:>3}/{:<2}",
             r.surface.name(),
             mass(0),
             mass(1),
             mass(2),
             mass(3),
+            settle,
             m.class_ok_05,
             m.class_ok_end,
             m.mu_rmse,
@@ -233,7 +244,9 @@ fn print_table(a: &Args, rows: &[Row]) {
         );
     }
     println!(
-        "cls: fraction of runs with the right road class; NEES: fraction of instants (after \
+        "±{SETTLE_BAND_PCT}%: time after onset until the mass error enters the band and stays \
+         there (median / 95th percentile over runs / runs that never settle); \
+         cls: fraction of runs with the right road class; NEES: fraction of instants (after \
          0.2 s) with the run-averaged NEES of [ω, v, s, m] in its 95% χ² band (bank only); \
          NIS: fraction of runs with their NIS mean in its 95% band; silent: runs with \
          |e_m| > 3σ at the end not flagged by the health column / all runs with |e_m| > 3σ."

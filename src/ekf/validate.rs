@@ -206,7 +206,17 @@ pub struct Metrics {
     pub silent_failures: usize,
     /// Runs with |e_m| > 3σ at the end.
     pub over_3sigma: usize,
+    /// Time from brake onset until the mass error enters ±[`SETTLE_BAND_PCT`] % and stays
+    /// there to the end of the run (s): median and 95th percentile over the runs (nearest
+    /// rank; a run that never settles counts as infinitely late, so `None` = never), and the
+    /// number of runs that never settle.
+    pub settle_median_s: Option<f64>,
+    pub settle_p95_s: Option<f64>,
+    pub settle_never: usize,
 }
+
+/// The mass error band (%) of [`settle_time`] in [`evaluate`].
+pub const SETTLE_BAND_PCT: f64 = 2.0;
 
 /// The time points of the mass figures, seconds after brake onset.
 pub const MASS_TIMES: [f64; 3] = [0.5, 1.0, 2.0];
@@ -235,6 +245,31 @@ fn p95(v: &[f64]) -> f64 {
     a[((a.len() as f64 * 0.95).ceil() as usize).clamp(1, a.len()) - 1]
 }
 
+/// Time after brake onset (s) from which the mass error stays within ±`band_pct` % to the
+/// end of the run: the time of the first row after the last row at or after onset outside
+/// the band (0 if none is outside), `None` if the last row is outside.
+pub fn settle_time(r: &RunResult, band_pct: f64) -> Option<f64> {
+    let mt = r.spec.mass_true;
+    let t0 = r.onset - 1e-9;
+    let outside = |row: &Row| (100.0 * (row.est.mass / mt - 1.0)).abs() > band_pct;
+    let rows: Vec<&Row> = r.rows.iter().filter(|row| row.est.t >= t0).collect();
+    match rows.iter().rposition(|row| outside(row)) {
+        None => Some(0.0),
+        Some(i) => rows.get(i + 1).map(|row| (row.est.t - r.onset).max(0.0)),
+    }
+}
+
+/// Nearest-rank quantile of times where `None` is +∞.
+fn quantile_time(v: &[Option<f64>], q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut a: Vec<f64> = v.iter().map(|t| t.unwrap_or(f64::INFINITY)).collect();
+    a.sort_by(f64::total_cmp);
+    let x = a[((a.len() as f64 * q).ceil() as usize).clamp(1, a.len()) - 1];
+    x.is_finite().then_some(x)
+}
+
 /// Figures over a set of runs.
 pub fn evaluate(results: &[RunResult]) -> Metrics {
     let mut m = Metrics {
@@ -248,7 +283,9 @@ pub fn evaluate(results: &[RunResult]) -> Metrics {
     let (mut ok05, mut okend) = (0usize, 0usize);
     let (mut mu, mut v, mut lam) = (Vec::new(), Vec::new(), Vec::new());
     let mut nis_ok = 0;
+    let mut settle = Vec::with_capacity(results.len());
     for r in results {
+        settle.push(settle_time(r, SETTLE_BAND_PCT));
         let mt = r.spec.mass_true;
         for (k, dt) in MASS_TIMES.iter().enumerate() {
             errs[k].push(100.0 * (at(r, *dt).est.mass / mt - 1.0));
@@ -289,6 +326,9 @@ pub fn evaluate(results: &[RunResult]) -> Metrics {
     m.v_rmse = rms(&v);
     m.slip_rmse = rms(&lam);
     m.nis_pass = nis_ok as f64 / results.len() as f64;
+    m.settle_median_s = quantile_time(&settle, 0.5);
+    m.settle_p95_s = quantile_time(&settle, 0.95);
+    m.settle_never = settle.iter().filter(|t| t.is_none()).count();
     // NEES averaged over runs at each sample index, after 0.2 s from onset.
     let n_min = results.iter().map(|r| r.rows.len()).min().unwrap_or(0);
     let (mut pass, mut total) = (0usize, 0usize);
