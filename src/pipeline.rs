@@ -174,6 +174,10 @@ pub struct Pipeline<'a> {
     pub stats: Stats,
     /// The last estimate produced.
     pub last: Option<Estimate>,
+    /// Send the smoothed track to the sinks instead of the forward one (the estimator must
+    /// have smoothing enabled): rows are streamed as the estimator closes segments
+    /// ([`Estimator::drain_smoothed`]) and the rest is written by [`Pipeline::finish`].
+    pub smooth: bool,
     last_t: f64,
     buf: Vec<Measurement>,
 }
@@ -186,6 +190,7 @@ impl<'a> Pipeline<'a> {
             sinks: Vec::new(),
             stats: Stats::default(),
             last: None,
+            smooth: false,
             last_t: f64::NEG_INFINITY,
             buf: Vec::new(),
         }
@@ -208,12 +213,24 @@ impl<'a> Pipeline<'a> {
             self.last_t = m.t;
             self.stats.measurements += 1;
             if let Some(e) = self.estimator.step(&m) {
-                for s in &mut self.sinks {
-                    s.row(&e)
-                        .map_err(|err| Error::io(format!("writing {}", s.name()), err))?;
+                if self.smooth {
+                    let rows = self.estimator.drain_smoothed();
+                    self.write(&rows)?;
+                } else {
+                    self.write(std::slice::from_ref(&e))?;
                 }
                 self.stats.rows += 1;
                 self.last = Some(e);
+            }
+        }
+        Ok(())
+    }
+
+    fn write(&mut self, rows: &[Estimate]) -> Result<()> {
+        for s in &mut self.sinks {
+            for e in rows {
+                s.row(e)
+                    .map_err(|err| Error::io(format!("writing {}", s.name()), err))?;
             }
         }
         Ok(())
@@ -228,8 +245,12 @@ impl<'a> Pipeline<'a> {
         Ok(())
     }
 
-    /// Flush and close every sink.
+    /// Write the rest of the smoothed track (with `smooth`), flush and close every sink.
     pub fn finish(&mut self) -> Result<()> {
+        if self.smooth {
+            let rows = self.estimator.smoothed();
+            self.write(&rows)?;
+        }
         for s in &mut self.sinks {
             s.finish()
                 .map_err(|err| Error::io(format!("writing {}", s.name()), err))?;

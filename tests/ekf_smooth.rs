@@ -222,3 +222,124 @@ fn smoothed_bank_track_is_closer_to_the_truth() {
         assert!(r(vs) <= r(vf), "{surface}");
     }
 }
+
+/// Three simulated stops one after the other (dry, wet, then cobblestone after a 1 s gap in the
+/// log), as one measurement stream. Each simulation ends at 1 m/s; the next starts free
+/// rolling at 25 m/s (the bank pins the jump as a driven wheel).
+fn three_stops() -> Vec<canekf::ekf::Measurement> {
+    let mut out: Vec<canekf::ekf::Measurement> = Vec::new();
+    let mut t0 = 0.0;
+    for (k, surface) in [
+        Surface::DryAsphalt,
+        Surface::WetAsphalt,
+        Surface::Cobblestone,
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let cfg = SimConfig {
+            seed: 11 + k as u64,
+            duration_s: 12.0,
+            // 1 s of free rolling before the later stops: the previous braking event ends.
+            brake_onset_s: if k == 0 { 0.2 } else { 1.0 },
+            ..SimConfig::for_surface(surface)
+        };
+        let mut last = t0;
+        sim::run(
+            &cfg,
+            &Vehicle::default(),
+            &mut |s| {
+                let mut m = simfeed::measurement(s);
+                m.t += t0;
+                last = last.max(m.t);
+                out.push(m);
+            },
+            &mut |_| {},
+        )
+        .unwrap();
+        t0 = last + if k == 1 { 1.0 } else { 0.01 };
+    }
+    out
+}
+
+/// Whole-log smoothing versus streaming (`drain_smoothed` after every step, `smoothed` for
+/// the rest): the same rows, bit for bit, with a bounded number of stored records.
+fn streaming_equals_whole_log(make: &dyn Fn() -> Box<dyn StoreCount>) {
+    let ms = three_stops();
+    let mut whole = make();
+    let mut stream = make();
+    assert!(whole.est().enable_smoothing() && stream.est().enable_smoothing());
+    let (mut rows, mut chunks, mut peak, mut n) = (Vec::new(), 0, 0, 0);
+    for m in &ms {
+        whole.est().step(m);
+        if stream.est().step(m).is_some() {
+            n += 1;
+            let d = stream.est().drain_smoothed();
+            chunks += !d.is_empty() as usize;
+            rows.extend(d);
+        }
+        peak = peak.max(stream.stored());
+    }
+    let streamed_before_end = rows.len();
+    rows.extend(stream.est().smoothed());
+    let all = whole.est().smoothed();
+    assert_eq!(all.len(), n);
+    assert_eq!(rows.len(), n);
+    for (i, (a, b)) in all.iter().zip(&rows).enumerate() {
+        assert_eq!(a, b, "row {i}");
+    }
+    let total = whole.stored();
+    eprintln!(
+        "{n} rows, {streamed_before_end} streamed before the end in {chunks} chunks; \
+         records stored: whole log {total}, streaming peak {peak}"
+    );
+    // Segments close at the driven-wheel pin, the stop start (bank) and the gap: at most
+    // about one stop is held at a time.
+    assert!(chunks >= 2, "{chunks}");
+    assert!(streamed_before_end > n / 2, "{streamed_before_end} of {n}");
+    assert!(peak < total / 2, "peak {peak} of {total}");
+}
+
+trait StoreCount {
+    fn est(&mut self) -> &mut dyn Estimator;
+    fn stored(&self) -> usize;
+}
+
+impl StoreCount for canekf::ekf::bank::BankFilter {
+    fn est(&mut self) -> &mut dyn Estimator {
+        self
+    }
+    fn stored(&self) -> usize {
+        self.stored_records()
+    }
+}
+
+impl StoreCount for PaperFilter {
+    fn est(&mut self) -> &mut dyn Estimator {
+        self
+    }
+    fn stored(&self) -> usize {
+        self.stored_records()
+    }
+}
+
+#[test]
+fn streamed_bank_smoothing_equals_whole_log_smoothing() {
+    use canekf::ekf::bank::{BankConfig, BankFilter};
+    let vehicle = Vehicle {
+        mass_kg: 300.0,
+        ..Vehicle::default()
+    };
+    streaming_equals_whole_log(&|| Box::new(BankFilter::new(&vehicle, &BankConfig::default())));
+}
+
+#[test]
+fn streamed_paper_smoothing_equals_whole_log_smoothing() {
+    streaming_equals_whole_log(&|| {
+        Box::new(PaperFilter::new(
+            &Vehicle::default(),
+            Surface::WetAsphalt,
+            &PaperConfig::default(),
+        ))
+    });
+}

@@ -9,7 +9,6 @@ use crate::error::{Error, Result};
 use crate::logfmt::{Input, InputArgs, ReadStats};
 use crate::pipeline::{Decoder, Pipeline, SignalSpec, Stats};
 use crate::surface::Surface;
-use crate::track::TrackSink;
 use crate::track::csv::CsvTrack;
 use crate::vehicle::Vehicle;
 use std::path::PathBuf;
@@ -86,11 +85,15 @@ pub struct Args {
     /// Let the road class change within a stop (interacting multiple model; bank only).
     #[arg(long)]
     pub surface_changes: bool,
-    /// Offline Rauch–Tung–Striebel smoothing: the track is written after a backward pass
-    /// over the stored forward pass (v, λ, μ, s consistent with the final mass). Memory grows
-    /// with the log: about 2.7 KB per decoded (wheel-speed, brake, …) frame for the bank, 0.6 KB
-    /// for the paper filter; a log with wheel speeds and brake at 100 Hz needs ≈ 0.55 MB per
-    /// second of recording with the bank (measured peak RSS, 22 s snow stop).
+    /// Offline Rauch–Tung–Striebel smoothing: the track rows are the smoothed ones (v, λ, μ,
+    /// s consistent with the final mass of each braking event). Each segment of the log
+    /// between the points where the filter restarts (stop start, standstill, driven wheel,
+    /// gap) is smoothed and written as soon as it and its braking event are closed, so memory
+    /// is bounded by the longest segment, not the log: about 2.7 KB per decoded frame of that
+    /// segment with the bank (≈ 0.55 MB per second of a stop with wheel speeds and brake at
+    /// 100 Hz), 0.6 KB with the paper filter. Measured peak RSS (bank): 12 simulated stops
+    /// one after another (13 530 frames) 13.9 MB (5.2 MB without --smooth); one 22 s snow
+    /// stop from 40 m/s (4 384 frames, one segment) 17.1 MB.
     #[arg(long)]
     pub smooth: bool,
     /// Write a JSON summary: final mass ± σ, road class, braking events, NIS statistics,
@@ -189,13 +192,8 @@ pub fn run(a: &Args) -> Result<()> {
     }
     let mut input = Input::open(&a.log, &a.input)?.with_progress(!a.quiet);
     let mut pipe = Pipeline::new(decoder, estimator);
-    let track = CsvTrack::create(&a.output)?;
-    let mut smoothed_track = if a.smooth {
-        Some(track)
-    } else {
-        pipe.sinks.push(Box::new(track));
-        None
-    };
+    pipe.smooth = a.smooth;
+    pipe.sinks.push(Box::new(CsvTrack::create(&a.output)?));
     // Create the summary file now, so that a bad path fails before the run.
     let summary_file = match &a.summary {
         Some(p) => Some(
@@ -221,14 +219,6 @@ pub fn run(a: &Args) -> Result<()> {
             "{}: no frame of the wheel-speed or brake messages found ({} frames read)",
             a.log, read.frames
         )));
-    }
-    if let Some(t) = smoothed_track.as_mut() {
-        let name = t.name().to_string();
-        let io = |e| Error::io(format!("writing {name}"), e);
-        for e in pipe.estimator.smoothed() {
-            t.row(&e).map_err(io)?;
-        }
-        t.finish().map_err(io)?;
     }
     let fs = pipe.estimator.summary();
     if let (Some(f), Some(p)) = (summary_file, &a.summary) {

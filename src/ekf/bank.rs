@@ -367,6 +367,9 @@ pub struct BankFilter {
     stale: bool,
     smoothing: bool,
     marks: Vec<([usize; K], Estimate, [f64; 4])>,
+    /// Points where every member's history has a break: (rows of `marks` output before it,
+    /// the break's index in each member's history). Ascending.
+    cuts: Vec<(usize, [usize; K])>,
     event_p: Vec<(f64, f64, [f64; 4])>,
     standstill: bool,
     moving: usize,
@@ -421,6 +424,7 @@ impl BankFilter {
             stale: false,
             smoothing: false,
             marks: Vec::new(),
+            cuts: Vec::new(),
             event_p: Vec::new(),
             standstill: false,
             moving: 0,
@@ -497,6 +501,7 @@ impl BankFilter {
         let w = omega.max(0.0);
         let cfg = self.cfg;
         let keep = self.initialised;
+        self.break_all();
         for m in self.members.iter_mut() {
             let (s, ps, mass, pm, b, pb) = if keep {
                 let (y, py) = to_physical(&m.ekf.x, &m.ekf.p);
@@ -522,7 +527,6 @@ impl BankFilter {
             ]));
             let (x, p) = from_physical(&x, &p);
             let (rej, upd) = (m.ekf.rejected, m.ekf.updates);
-            m.ekf.mark_break();
             let hist = m.ekf.history.take();
             m.ekf = Ekf::new(x, p, cfg.core);
             m.ekf.rejected = rej;
@@ -542,9 +546,9 @@ impl BankFilter {
         let r = self.r;
         let q_v = self.cfg.q_v * 0.01;
         let r_w = self.cfg.omega_sd.powi(2);
+        self.break_all();
         for mb in self.members.iter_mut() {
             let e = &mut mb.ekf;
-            e.mark_break();
             e.x[W] = z.max(0.0);
             for c in 0..N {
                 e.p[(W, c)] = 0.0;
@@ -578,6 +582,7 @@ impl BankFilter {
             .map(|((x, c), p)| p * (c[(M, M)] + (x[M] - m_mix).powi(2)))
             .sum();
         let s_var = self.cfg.s_sd.powi(2);
+        self.break_all();
         for (mb, (mut x, mut c)) in self.members.iter_mut().zip(phys) {
             x[M] = m_mix;
             x[S] = 1.0;
@@ -592,7 +597,6 @@ impl BankFilter {
             c[(M, M)] = v_mix;
             c[(S, S)] = s_var;
             let (xi, pi) = from_physical(&x, &c);
-            mb.ekf.mark_break();
             mb.ekf.x = xi;
             mb.ekf.p = floor_eigen(&pi, &mb.model.scales(), self.cfg.core.eig_floor);
             mb.logp = (1.0 / K as f64).ln();
@@ -621,6 +625,7 @@ impl BankFilter {
         for (j, c) in cbar.iter_mut().enumerate() {
             *c = (0..K).map(|i| pi(i, j) * p[i]).sum();
         }
+        self.break_all();
         for j in 0..K {
             let w: Vec<f64> = (0..K).map(|i| pi(i, j) * p[i] / cbar[j]).collect();
             let mut x0 = old[j].0;
@@ -646,7 +651,6 @@ impl BankFilter {
             }
             let (x0, p0) = from_physical(&x0, &p0);
             let m = &mut self.members[j];
-            m.ekf.mark_break();
             m.ekf.x = x0;
             m.ekf.p = floor_eigen(&p0, &m.model.scales(), self.cfg.core.eig_floor);
         }
@@ -671,8 +675,8 @@ impl BankFilter {
         }
         let cfg = self.cfg;
         if self.standstill {
+            self.break_all();
             for m in self.members.iter_mut() {
-                m.ekf.mark_break();
                 m.ekf.p[(W, W)] += cfg.q_omega * dt;
                 m.ekf.p[(V, V)] += cfg.q_v * dt;
                 m.ekf.p[(B, B)] += cfg.q_bias * dt;
@@ -686,11 +690,13 @@ impl BankFilter {
         // While the torque moves, the ramp continues between samples: torque uncertainty
         // grows by a fraction of the last jump in excess of the noise.
         let ramp = (cfg.tb_hold_factor * self.tb_jump).powi(2);
+        if ramp > 0.0 {
+            self.break_all();
+        }
         for m in self.members.iter_mut() {
             m.model.q = cfg.q(braking);
             m.model.q[T] = self.q_torque;
             if ramp > 0.0 {
-                m.ekf.mark_break();
                 m.ekf.p[(T, T)] += ramp;
             }
             m.ekf.predict(&m.model, &(), dt);
@@ -825,9 +831,9 @@ impl BankFilter {
         } else if v_mix < cfg.v_standstill && z.abs() * r < enter {
             self.standstill = true;
             self.moving = 0;
+            self.break_all();
             for m in self.members.iter_mut() {
                 let e = &mut m.ekf;
-                e.mark_break();
                 e.x[W] = 0.0;
                 e.x[V] = 0.0;
                 for i in [W, V] {
@@ -985,7 +991,89 @@ impl BankFilter {
         if let (Some(ev), Some(l)) = (&self.event, &self.last) {
             event_p.push((ev.start, l.t, self.probabilities()));
         }
-        self.marks
+        self.smoothed_rows(&self.marks, &per_member, &event_p)
+    }
+
+    /// Streaming form of [`BankFilter::smoothed`]: smooth and return the rows before the
+    /// last cut (a break in every member) whose class weights are known (all rows before an
+    /// open braking event), and drop their records. Rows equal those of `smoothed()` over
+    /// the whole run.
+    pub fn drain_smoothed(&mut self) -> Vec<Estimate> {
+        if !self.smoothing {
+            return Vec::new();
+        }
+        let ready = match &self.event {
+            Some(ev) => self.marks.partition_point(|(_, f, _)| f.t < ev.start),
+            None => self.marks.len(),
+        };
+        let c = self.cuts.partition_point(|(n, _)| *n <= ready);
+        if c == 0 {
+            return Vec::new();
+        }
+        let (n, jb) = self.cuts[c - 1];
+        self.cuts.drain(..c);
+        let mut per_member = Vec::with_capacity(K);
+        for (k, m) in self.members.iter_mut().enumerate() {
+            let hist = m.ekf.take_history_through(jb[k]);
+            let marks: Vec<usize> = self.marks[..n].iter().map(|(mk, _, _)| mk[k]).collect();
+            per_member.push(
+                super::core::rts_through_break(&hist, &marks)
+                    .expect("a cut is at a break in every member"),
+            );
+        }
+        let rows = self.smoothed_rows(&self.marks[..n], &per_member, &self.event_p);
+        self.marks.drain(..n);
+        for (mk, _, _) in self.marks.iter_mut() {
+            for k in 0..K {
+                mk[k] -= jb[k] + 1;
+            }
+        }
+        for (_, cj) in self.cuts.iter_mut() {
+            for k in 0..K {
+                cj[k] -= jb[k] + 1;
+            }
+        }
+        for (cn, _) in self.cuts.iter_mut() {
+            *cn -= n;
+        }
+        if let Some(last) = rows.last() {
+            self.event_p.retain(|(_, end, _)| *end >= last.t);
+        }
+        rows
+    }
+
+    /// Records of the forward pass currently stored for smoothing (all classes).
+    pub fn stored_records(&self) -> usize {
+        self.members.iter().map(|m| m.ekf.history_len()).sum()
+    }
+
+    /// Mark a break in every member's history (before changing the states from outside the
+    /// filter equations) and remember it as a cut for [`BankFilter::drain_smoothed`].
+    fn break_all(&mut self) {
+        if !self.smoothing {
+            return;
+        }
+        let mut jb = [0; K];
+        for (j, m) in jb.iter_mut().zip(self.members.iter_mut()) {
+            *j = m.ekf.history_len();
+            m.ekf.mark_break();
+        }
+        let n = self.marks.len();
+        match self.cuts.last_mut() {
+            Some(last) if last.0 == n => *last = (n, jb),
+            _ => self.cuts.push((n, jb)),
+        }
+    }
+
+    /// Smoothed rows from the members' smoothed states at `marks`, mixed with the class
+    /// probabilities at the end of each row's braking event (forward ones outside events).
+    fn smoothed_rows(
+        &self,
+        marks: &[([usize; K], Estimate, [f64; 4])],
+        per_member: &[Vec<(Vector<N>, Matrix<N>)>],
+        event_p: &[(f64, f64, [f64; 4])],
+    ) -> Vec<Estimate> {
+        marks
             .iter()
             .enumerate()
             .map(|(i, (_, f, pf))| {
@@ -1107,8 +1195,8 @@ impl Estimator for BankFilter {
                 }
                 if self.initialised && !self.stale {
                     if self.tb_jump > 0.0 {
+                        self.break_all();
                         for mb in self.members.iter_mut() {
-                            mb.ekf.mark_break();
                             mb.ekf.p[(T, T)] += self.tb_jump.powi(2);
                         }
                     }
@@ -1153,6 +1241,10 @@ impl Estimator for BankFilter {
 
     fn smoothed(&self) -> Vec<Estimate> {
         BankFilter::smoothed(self)
+    }
+
+    fn drain_smoothed(&mut self) -> Vec<Estimate> {
+        BankFilter::drain_smoothed(self)
     }
 
     fn summary(&self) -> Summary {

@@ -226,6 +226,15 @@ impl<const N: usize> Ekf<N> {
         }
     }
 
+    /// Remove and return the records up to and including index `j` (a [`Record::Break`] for
+    /// [`rts_through_break`]); marks into the rest shift down by `j + 1`.
+    pub fn take_history_through(&mut self, j: usize) -> Vec<Record<N>> {
+        match self.history.as_mut() {
+            Some(h) => h.drain(..=j.min(h.len().saturating_sub(1))).collect(),
+            None => Vec::new(),
+        }
+    }
+
     /// Call before changing `x`/`p` outside predict/update.
     pub fn mark_break(&mut self) {
         let (x, p) = (self.x, self.p);
@@ -384,6 +393,20 @@ pub fn rts<const N: usize>(
         }
     }
     out
+}
+
+/// [`rts`] over a history that ends with a [`Record::Break`] (from
+/// [`Ekf::take_history_through`]): no information crosses a break, so the smoothed states
+/// at `marks` (all ≤ the break's index) equal those of the pass over the whole history.
+/// Returns `None` if the history does not end with a break.
+pub fn rts_through_break<const N: usize>(
+    history: &[Record<N>],
+    marks: &[usize],
+) -> Option<Vec<(Vector<N>, Matrix<N>)>> {
+    match history.last() {
+        Some(Record::Break { x, p }) => Some(rts(history, (*x, *p), marks)),
+        _ => None,
+    }
 }
 
 /// Eigenvalue floor in scaled coordinates: with D = diag(scales), raise every eigenvalue of

@@ -71,9 +71,19 @@ pub trait Estimator {
     fn enable_smoothing(&mut self) -> bool {
         false
     }
-    /// The whole track so far, smoothed (one estimate per wheel-speed measurement, as from
-    /// `step`); empty unless smoothing was enabled.
+    /// The track so far, smoothed (one estimate per wheel-speed measurement, as from
+    /// `step`), from the first row not yet returned by [`Estimator::drain_smoothed`]; empty
+    /// unless smoothing was enabled.
     fn smoothed(&self) -> Vec<Estimate> {
+        Vec::new()
+    }
+    /// Streaming smoothing: the smoothed rows that can no longer change (those before the
+    /// last point where the filter's state was changed from outside its equations, once the
+    /// class weights of their braking event are known), in order; their stored forward pass
+    /// is dropped. Call after every `step` to keep memory bounded by the longest such
+    /// segment, then [`Estimator::smoothed`] once for the rest. The concatenation equals
+    /// `smoothed()` of the whole run. Empty unless smoothing was enabled.
+    fn drain_smoothed(&mut self) -> Vec<Estimate> {
         Vec::new()
     }
 }

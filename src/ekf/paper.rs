@@ -12,7 +12,7 @@
 //!
 //! The road surface is given: μ_R is that surface's Burckhardt curve.
 
-use super::core::{CoreConfig, Ekf, Matrix, Model, NisMonitor, Row, Vector};
+use super::core::{CoreConfig, Ekf, Matrix, Model, NisMonitor, Record, Row, Vector};
 use super::quarter::{G, slip};
 use super::{Estimate, Estimator, MeasKind, Measurement, Summary};
 use crate::surface::{Burckhardt, Surface};
@@ -257,6 +257,8 @@ pub struct PaperFilter {
     stale: bool,
     smoothing: bool,
     marks: Vec<(usize, Estimate)>,
+    /// History records already searched for a break by [`PaperFilter::drain_smoothed`].
+    scanned: usize,
     monitor: NisMonitor,
     wheel_updates: usize,
     unhealthy: usize,
@@ -290,6 +292,7 @@ impl PaperFilter {
             stale: false,
             smoothing: false,
             marks: Vec::new(),
+            scanned: 0,
             monitor: NisMonitor::new(cfg.nis_window, cfg.nis_z),
             wheel_updates: 0,
             unhealthy: 0,
@@ -513,7 +516,50 @@ impl PaperFilter {
         let hist = e.history.as_deref().unwrap_or(&[]);
         let marks: Vec<usize> = self.marks.iter().map(|(m, _)| *m).collect();
         let sm = super::core::rts(hist, (e.x, e.p), &marks);
-        self.marks
+        self.smoothed_rows(&self.marks, sm)
+    }
+
+    /// Streaming form of [`PaperFilter::smoothed`]: smooth and return the rows before the
+    /// last break of the forward pass (re-initialisation, standstill, free-rolling pin) and
+    /// drop their records. Rows equal those of `smoothed()` over the whole run.
+    pub fn drain_smoothed(&mut self) -> Vec<Estimate> {
+        let (Some(e), true) = (self.ekf.as_mut(), self.smoothing) else {
+            return Vec::new();
+        };
+        let hist = e.history.as_deref().unwrap_or(&[]);
+        let from = self.scanned.min(hist.len());
+        self.scanned = hist.len();
+        let Some(jb) = hist[from..]
+            .iter()
+            .rposition(|r| matches!(r, Record::Break { .. }))
+            .map(|j| j + from)
+        else {
+            return Vec::new();
+        };
+        let n = self.marks.partition_point(|(m, _)| *m <= jb);
+        let hist = e.take_history_through(jb);
+        self.scanned -= jb + 1;
+        let marks: Vec<usize> = self.marks[..n].iter().map(|(m, _)| *m).collect();
+        let sm = super::core::rts_through_break(&hist, &marks).expect("cut at a break");
+        let rows = self.smoothed_rows(&self.marks[..n], sm);
+        self.marks.drain(..n);
+        for (m, _) in self.marks.iter_mut() {
+            *m -= jb + 1;
+        }
+        rows
+    }
+
+    /// Records of the forward pass currently stored for smoothing.
+    pub fn stored_records(&self) -> usize {
+        self.ekf.as_ref().map_or(0, Ekf::history_len)
+    }
+
+    fn smoothed_rows(
+        &self,
+        marks: &[(usize, Estimate)],
+        sm: Vec<(Vector<5>, Matrix<5>)>,
+    ) -> Vec<Estimate> {
+        marks
             .iter()
             .zip(sm)
             .map(|((_, f), (mut x, mut p))| {
@@ -613,6 +659,10 @@ impl Estimator for PaperFilter {
 
     fn smoothed(&self) -> Vec<Estimate> {
         PaperFilter::smoothed(self)
+    }
+
+    fn drain_smoothed(&mut self) -> Vec<Estimate> {
+        PaperFilter::drain_smoothed(self)
     }
 
     fn summary(&self) -> Summary {
