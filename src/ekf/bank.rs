@@ -366,7 +366,7 @@ pub struct BankFilter {
     beyond_since: Option<f64>,
     stale: bool,
     smoothing: bool,
-    marks: Vec<([usize; K], Estimate, [f64; 4])>,
+    marks: Vec<([usize; K], Estimate)>,
     /// Points where every member's history has a break: (rows of `marks` output before it,
     /// the break's index in each member's history). Ascending.
     cuts: Vec<(usize, [usize; K])>,
@@ -897,7 +897,7 @@ impl BankFilter {
             for (o, m) in mk.iter_mut().zip(&self.members) {
                 *o = m.ekf.history_len();
             }
-            self.marks.push((mk, est, est.p_surface));
+            self.marks.push((mk, est));
         }
         est
     }
@@ -982,7 +982,7 @@ impl BankFilter {
             .iter()
             .enumerate()
             .map(|(k, m)| {
-                let marks: Vec<usize> = self.marks.iter().map(|(mk, _, _)| mk[k]).collect();
+                let marks: Vec<usize> = self.marks.iter().map(|(mk, _)| mk[k]).collect();
                 let hist = m.ekf.history.as_deref().unwrap_or(&[]);
                 rts(hist, (m.ekf.x, m.ekf.p), &marks)
             })
@@ -1003,7 +1003,7 @@ impl BankFilter {
             return Vec::new();
         }
         let ready = match &self.event {
-            Some(ev) => self.marks.partition_point(|(_, f, _)| f.t < ev.start),
+            Some(ev) => self.marks.partition_point(|(_, f)| f.t < ev.start),
             None => self.marks.len(),
         };
         let c = self.cuts.partition_point(|(n, _)| *n <= ready);
@@ -1015,7 +1015,7 @@ impl BankFilter {
         let mut per_member = Vec::with_capacity(K);
         for (k, m) in self.members.iter_mut().enumerate() {
             let hist = m.ekf.take_history_through(jb[k]);
-            let marks: Vec<usize> = self.marks[..n].iter().map(|(mk, _, _)| mk[k]).collect();
+            let marks: Vec<usize> = self.marks[..n].iter().map(|(mk, _)| mk[k]).collect();
             per_member.push(
                 super::core::rts_through_break(&hist, &marks)
                     .expect("a cut is at a break in every member"),
@@ -1023,7 +1023,7 @@ impl BankFilter {
         }
         let rows = self.smoothed_rows(&self.marks[..n], &per_member, &self.event_p);
         self.marks.drain(..n);
-        for (mk, _, _) in self.marks.iter_mut() {
+        for (mk, _) in self.marks.iter_mut() {
             for k in 0..K {
                 mk[k] -= jb[k] + 1;
             }
@@ -1069,19 +1069,19 @@ impl BankFilter {
     /// probabilities at the end of each row's braking event (forward ones outside events).
     fn smoothed_rows(
         &self,
-        marks: &[([usize; K], Estimate, [f64; 4])],
+        marks: &[([usize; K], Estimate)],
         per_member: &[Vec<(Vector<N>, Matrix<N>)>],
         event_p: &[(f64, f64, [f64; 4])],
     ) -> Vec<Estimate> {
         marks
             .iter()
             .enumerate()
-            .map(|(i, (_, f, pf))| {
+            .map(|(i, (_, f))| {
                 let p = event_p
                     .iter()
                     .find(|(a, b, _)| f.t >= *a && f.t <= *b)
                     .map(|(_, _, p)| *p)
-                    .unwrap_or(*pf);
+                    .unwrap_or(f.p_surface);
                 let mut states: Vec<(Vector<N>, Matrix<N>)> =
                     per_member.iter().map(|v| v[i]).collect();
                 for (m, (x, _)) in self.members.iter().zip(states.iter_mut()) {

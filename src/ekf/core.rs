@@ -175,20 +175,66 @@ pub struct Ekf<const N: usize> {
     consecutive_rejects: usize,
 }
 
+/// A prediction from (x0, P0) to (x1, P1) with transition Φ.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Prediction<const N: usize> {
+    pub x0: Vector<N>,
+    pub p0: Matrix<N>,
+    pub x1: Vector<N>,
+    pub p1: Matrix<N>,
+    pub phi: Matrix<N>,
+}
+
 /// One entry of the forward pass kept for smoothing.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Record<const N: usize> {
-    /// A prediction from (x0, P0) to (x1, P1) with transition Φ.
-    Predict {
-        x0: Vector<N>,
-        p0: Matrix<N>,
-        x1: Vector<N>,
-        p1: Matrix<N>,
-        phi: Matrix<N>,
+    /// The latest prediction, in full (input noise may still be added to its P1 by
+    /// [`Ekf::add_process_noise`]). Reduced to a [`Record::Gain`] when the next record comes.
+    Predict(Box<Prediction<N>>),
+    /// An earlier prediction reduced to what the backward pass needs (0.64 of the full
+    /// record): with C = P0 Φᵀ P1⁻¹, d = x0 − C x1 and D = P0 − C P1 Cᵀ, the RTS step is
+    /// x_s ← d + C x_s, P_s ← D + C P_s Cᵀ.
+    Gain {
+        d: Vector<N>,
+        c: Matrix<N>,
+        dp: Matrix<N>,
     },
     /// The state was changed outside the filter equations (re-initialisation, standstill,
     /// mixing); this is the filtered state just before. No information is smoothed across it.
+    /// (A prediction whose P1 is not positive definite is reduced to a break at its (x0, P0):
+    /// the backward pass restarts there.)
     Break { x: Vector<N>, p: Matrix<N> },
+}
+
+impl<const N: usize> Prediction<N> {
+    /// The compact form of this prediction for the backward pass.
+    pub fn reduce(&self) -> Record<N> {
+        match self.p1.cholesky() {
+            Some(ch) => {
+                let ct = ch.solve(&(self.phi * self.p0));
+                let c = ct.transpose();
+                Record::Gain {
+                    d: self.x0 - c * self.x1,
+                    c,
+                    dp: symmetrize(&(self.p0 - c * self.p1 * ct)),
+                }
+            }
+            None => Record::Break {
+                x: self.x0,
+                p: self.p0,
+            },
+        }
+    }
+}
+
+/// Append a record, reducing the previous full prediction.
+fn push_record<const N: usize>(h: &mut Vec<Record<N>>, r: Record<N>) {
+    if let Some(last) = h.last_mut()
+        && let Record::Predict(pr) = last
+    {
+        *last = pr.reduce();
+    }
+    h.push(r);
 }
 
 impl<const N: usize> Ekf<N> {
@@ -221,8 +267,8 @@ impl<const N: usize> Ekf<N> {
     /// prediction's P1 includes it, so smoothing stays consistent.
     pub fn add_process_noise(&mut self, q: &Matrix<N>) {
         self.p = symmetrize(&(self.p + q));
-        if let Some(Record::Predict { p1, .. }) = self.history.as_mut().and_then(|h| h.last_mut()) {
-            *p1 = self.p;
+        if let Some(Record::Predict(pr)) = self.history.as_mut().and_then(|h| h.last_mut()) {
+            pr.p1 = self.p;
         }
     }
 
@@ -239,7 +285,7 @@ impl<const N: usize> Ekf<N> {
     pub fn mark_break(&mut self) {
         let (x, p) = (self.x, self.p);
         if let Some(h) = self.history.as_mut() {
-            h.push(Record::Break { x, p });
+            push_record(h, Record::Break { x, p });
         }
     }
 
@@ -279,13 +325,14 @@ impl<const N: usize> Ekf<N> {
             self.x = x;
             self.p = floor_eigen(&p, &model.scales(), self.cfg.eig_floor);
             if let Some(h) = self.history.as_mut() {
-                h.push(Record::Predict {
+                let pr = Prediction {
                     x0,
                     p0,
                     x1: self.x,
                     p1: self.p,
                     phi,
-                });
+                };
+                push_record(h, Record::Predict(Box::new(pr)));
             }
             phi
         } else {
@@ -347,7 +394,8 @@ impl<const N: usize> Ekf<N> {
 /// value of [`Ekf::history_len`] when that estimate was output). Returns one (x, P) per mark.
 ///
 /// Per prediction: C = P0 Φᵀ P1⁻¹ (by Cholesky), x_s ← x0 + C (x_s − x1),
-/// P_s ← P0 + C (P_s − P1) Cᵀ (symmetrised). At a [`Record::Break`] the smoothed state restarts
+/// P_s ← P0 + C (P_s − P1) Cᵀ (symmetrised; for a reduced [`Record::Gain`] the same as
+/// x_s ← d + C x_s, P_s ← D + C P_s Cᵀ). At a [`Record::Break`] the smoothed state restarts
 /// from the filtered one; so does a prediction whose P1 is not positive definite.
 pub fn rts<const N: usize>(
     history: &[Record<N>],
@@ -372,22 +420,20 @@ pub fn rts<const N: usize>(
                 xs = *x;
                 ps = *p;
             }
-            Record::Predict {
-                x0,
-                p0,
-                x1,
-                p1,
-                phi,
-            } => match p1.cholesky() {
+            Record::Gain { d, c, dp } => {
+                xs = d + c * xs;
+                ps = symmetrize(&(dp + c * ps * c.transpose()));
+            }
+            Record::Predict(pr) => match pr.p1.cholesky() {
                 Some(ch) => {
-                    let ct = ch.solve(&(phi * p0));
+                    let ct = ch.solve(&(pr.phi * pr.p0));
                     let c = ct.transpose();
-                    xs = x0 + c * (xs - x1);
-                    ps = symmetrize(&(p0 + c * (ps - p1) * ct));
+                    xs = pr.x0 + c * (xs - pr.x1);
+                    ps = symmetrize(&(pr.p0 + c * (ps - pr.p1) * ct));
                 }
                 None => {
-                    xs = *x0;
-                    ps = *p0;
+                    xs = pr.x0;
+                    ps = pr.p0;
                 }
             },
         }
