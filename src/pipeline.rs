@@ -245,9 +245,9 @@ impl<'a> Pipeline<'a> {
         Ok(())
     }
 
-    /// Write the rest of the smoothed track (with `smooth`), flush and close every sink.
+    /// Write the rest of the smoothed track (with `smooth`; once), flush and close every sink.
     pub fn finish(&mut self) -> Result<()> {
-        if self.smooth {
+        if std::mem::take(&mut self.smooth) {
             let rows = self.estimator.smoothed();
             self.write(&rows)?;
         }
