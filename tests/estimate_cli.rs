@@ -248,3 +248,56 @@ fn smoothed_track_is_closer_to_the_truth() {
         assert!(rs < rf, "{filter:?}: smoothed {rs} vs forward {rf}");
     }
 }
+
+/// Several stops in one log (the sample logs one after another, 2 s apart): `--smooth`
+/// streams each closed stop and writes the rest at the end; every forward row has exactly
+/// one smoothed row, in order, and each stop is smoothed (v differs from the forward track).
+#[test]
+fn smoothing_a_multi_stop_log_writes_every_row_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("stops.log");
+    let mut out = std::fs::File::create(&log).unwrap();
+    let mut t0 = 0.0;
+    let names = ["dry-asphalt.log", "wet-asphalt.log", "cobblestone.log"];
+    for name in names {
+        let text = std::fs::read_to_string(sample(name)).unwrap();
+        let mut last: f64 = 0.0;
+        for line in text.lines() {
+            let (ts, rest) = line[1..].split_once(") ").unwrap();
+            let t: f64 = ts.parse().unwrap();
+            last = last.max(t);
+            writeln!(out, "({:017.6}) {rest}", t + t0).unwrap();
+        }
+        t0 += last + 2.0;
+    }
+    drop(out);
+    let f = dir.path().join("f.csv");
+    let s = dir.path().join("s.csv");
+    estimate(&log, &[], &f);
+    estimate(&log, &["--smooth"], &s);
+    let (hf, rf) = read_csv(&f);
+    let (hs, rs) = read_csv(&s);
+    assert_eq!(hf, hs);
+    assert_eq!(rf.len(), rs.len());
+    let (t, v) = (col(&hf, "t"), col(&hf, "v"));
+    for (a, b) in rf.iter().zip(&rs) {
+        assert_eq!(a[t], b[t]);
+    }
+    // Each stop (rows between the 2 s gaps) is smoothed.
+    let mut start = 0;
+    for k in 0..names.len() {
+        let end = (start + 1..rf.len())
+            .find(|&i| rf[i][t] - rf[i - 1][t] > 1.0)
+            .unwrap_or(rf.len());
+        let changed = (start..end)
+            .filter(|&i| (rf[i][v] - rs[i][v]).abs() > 1e-4)
+            .count();
+        assert!(
+            changed > (end - start) / 4,
+            "stop {k}: {changed} of {}",
+            end - start
+        );
+        start = end;
+    }
+    assert_eq!(start, rf.len());
+}
