@@ -264,13 +264,15 @@ fn three_stops() -> Vec<canekf::ekf::Measurement> {
 
 /// Whole-log smoothing versus streaming (`drain_smoothed` after every step, `smoothed` for
 /// the rest): the same rows, bit for bit, with a bounded number of stored records.
-fn streaming_equals_whole_log(make: &dyn Fn() -> Box<dyn StoreCount>) {
-    let ms = three_stops();
+fn streaming_equals_whole_log(
+    ms: &[canekf::ekf::Measurement],
+    make: &dyn Fn() -> Box<dyn StoreCount>,
+) {
     let mut whole = make();
     let mut stream = make();
     assert!(whole.est().enable_smoothing() && stream.est().enable_smoothing());
     let (mut rows, mut chunks, mut peak, mut n) = (Vec::new(), 0, 0, 0);
-    for m in &ms {
+    for m in ms {
         whole.est().step(m);
         if stream.est().step(m).is_some() {
             n += 1;
@@ -293,8 +295,8 @@ fn streaming_equals_whole_log(make: &dyn Fn() -> Box<dyn StoreCount>) {
         "{n} rows, {streamed_before_end} streamed before the end in {chunks} chunks; \
          records stored: whole log {total}, streaming peak {peak}"
     );
-    // Segments close at the driven-wheel pin, the stop start (bank) and the gap: at most
-    // about one stop is held at a time.
+    // Segments close at the driven-wheel pin, the stop start (bank), the gap, and after
+    // SMOOTH_COAST_SEGMENT_S of coasting: at most about one stop is held at a time.
     assert!(chunks >= 2, "{chunks}");
     assert!(streamed_before_end > n / 2, "{streamed_before_end} of {n}");
     assert!(peak < total / 2, "peak {peak} of {total}");
@@ -330,16 +332,44 @@ fn streamed_bank_smoothing_equals_whole_log_smoothing() {
         mass_kg: 300.0,
         ..Vehicle::default()
     };
-    streaming_equals_whole_log(&|| Box::new(BankFilter::new(&vehicle, &BankConfig::default())));
+    let make =
+        || -> Box<dyn StoreCount> { Box::new(BankFilter::new(&vehicle, &BankConfig::default())) };
+    streaming_equals_whole_log(&three_stops(), &make);
+    streaming_equals_whole_log(&coasting(), &make);
+}
+
+/// 45 s of free rolling at 25 m/s (ω and brake-torque noise only): no break in the forward
+/// pass but the ones forced by the coasting limit.
+fn coasting() -> Vec<canekf::ekf::Measurement> {
+    use canekf::ekf::Measurement;
+    let mut rng = Rng::new(5);
+    let r = Vehicle::default().wheel_radius_m;
+    let mut out = Vec::new();
+    for k in 0..4500 {
+        let t = k as f64 * 0.01;
+        out.push(Measurement {
+            t,
+            kind: MeasKind::BrakeTorque,
+            value: (5.0 * rng.normal()).max(0.0),
+        });
+        out.push(Measurement {
+            t,
+            kind: MeasKind::WheelSpeed,
+            value: 25.0 / r + 0.2 * rng.normal(),
+        });
+    }
+    out
 }
 
 #[test]
 fn streamed_paper_smoothing_equals_whole_log_smoothing() {
-    streaming_equals_whole_log(&|| {
+    let make = || -> Box<dyn StoreCount> {
         Box::new(PaperFilter::new(
             &Vehicle::default(),
             Surface::WetAsphalt,
             &PaperConfig::default(),
         ))
-    });
+    };
+    streaming_equals_whole_log(&three_stops(), &make);
+    streaming_equals_whole_log(&coasting(), &make);
 }

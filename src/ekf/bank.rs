@@ -370,6 +370,8 @@ pub struct BankFilter {
     /// Points where every member's history has a break: (rows of `marks` output before it,
     /// the break's index in each member's history). Ascending.
     cuts: Vec<(usize, [usize; K])>,
+    /// Time of the last cut.
+    cut_t: f64,
     event_p: Vec<(f64, f64, [f64; 4])>,
     standstill: bool,
     moving: usize,
@@ -425,6 +427,7 @@ impl BankFilter {
             smoothing: false,
             marks: Vec::new(),
             cuts: Vec::new(),
+            cut_t: f64::NEG_INFINITY,
             event_p: Vec::new(),
             standstill: false,
             moving: 0,
@@ -898,6 +901,10 @@ impl BankFilter {
                 *o = m.ekf.history_len();
             }
             self.marks.push((mk, est));
+            if self.event.is_none() && t - self.cut_t > super::SMOOTH_COAST_SEGMENT_S {
+                // Long coasting: cut here so that the stretch can be smoothed and dropped.
+                self.break_all();
+            }
         }
         est
     }
@@ -1059,6 +1066,7 @@ impl BankFilter {
             m.ekf.mark_break();
         }
         let n = self.marks.len();
+        self.cut_t = self.t;
         match self.cuts.last_mut() {
             Some(last) if last.0 == n => *last = (n, jb),
             _ => self.cuts.push((n, jb)),

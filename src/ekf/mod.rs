@@ -88,6 +88,12 @@ pub trait Estimator {
     }
 }
 
+/// With smoothing enabled, a filter that has not broken its forward pass for this long while
+/// not braking marks a break itself (s), so that long coasting or cruising stretches do not
+/// hold memory: no information is smoothed across it (only ω and v are affected; mass and
+/// friction are not updated while not braking).
+pub const SMOOTH_COAST_SEGMENT_S: f64 = 10.0;
+
 /// The filter's conclusion at the end of a run (or so far).
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct Summary {

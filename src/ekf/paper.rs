@@ -259,6 +259,8 @@ pub struct PaperFilter {
     marks: Vec<(usize, Estimate)>,
     /// History records already searched for a break by [`PaperFilter::drain_smoothed`].
     scanned: usize,
+    /// Time of the last break forced by [`super::SMOOTH_COAST_SEGMENT_S`] (or the start).
+    cut_t: f64,
     monitor: NisMonitor,
     wheel_updates: usize,
     unhealthy: usize,
@@ -293,6 +295,7 @@ impl PaperFilter {
             smoothing: false,
             marks: Vec::new(),
             scanned: 0,
+            cut_t: f64::NEG_INFINITY,
             monitor: NisMonitor::new(cfg.nis_window, cfg.nis_z),
             wheel_updates: 0,
             unhealthy: 0,
@@ -493,6 +496,17 @@ impl PaperFilter {
         let est = sanitize(est, self.last.as_ref());
         if self.smoothing {
             self.marks.push((mark, est));
+            if !self.cut_t.is_finite() {
+                self.cut_t = t;
+            }
+            if self.tb < self.cfg.tb_gate
+                && t - self.cut_t > super::SMOOTH_COAST_SEGMENT_S
+                && let Some(e) = self.ekf.as_mut()
+            {
+                // Long coasting: cut here so that the stretch can be smoothed and dropped.
+                e.mark_break();
+                self.cut_t = t;
+            }
         }
         est
     }
