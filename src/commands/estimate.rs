@@ -88,7 +88,7 @@ pub struct Args {
     /// Offline Rauch–Tung–Striebel smoothing: the track rows are the smoothed ones (v, λ, μ,
     /// s consistent with the final mass of each braking event). Each segment of the log
     /// between the points where the filter restarts (stop start, standstill, driven wheel,
-    /// gap) is smoothed and written as soon as it and its braking event are closed, so memory
+    /// gap, every 10 s of coasting) is smoothed and written as soon as it and its braking event are closed, so memory
     /// is bounded by the longest segment, not by the log: a log of N frames whose longest
     /// segment has n frames needs about 2 KB × n on top of the forward run with the bank
     /// (≈ 0.4 MB per second of a stop with wheel speeds and brake at 100 Hz), 0.45 KB × n with
