@@ -85,16 +85,16 @@ pub struct Args {
     /// Let the road class change within a stop (interacting multiple model; bank only).
     #[arg(long)]
     pub surface_changes: bool,
-    /// Offline Rauch–Tung–Striebel smoothing: the track rows are the smoothed ones (v, λ, μ,
-    /// s consistent with the final mass of each braking event). Each segment of the log
-    /// between the points where the filter restarts (stop start, standstill, driven wheel,
-    /// gap, every 10 s of coasting) is smoothed and written as soon as it and its braking event are closed, so memory
-    /// is bounded by the longest segment, not by the log: a log of N frames whose longest
-    /// segment has n frames needs about 2 KB × n on top of the forward run with the bank
-    /// (≈ 0.4 MB per second of a stop with wheel speeds and brake at 100 Hz), 0.45 KB × n with
-    /// the paper filter, whatever N. Measured peak
-    /// RSS (bank): 12 simulated stops one after another (13 530 frames) 11.4 MB (5.3 MB
-    /// without --smooth); one 22 s snow stop from 40 m/s (4 384 frames, one segment) 14.1 MB.
+    /// Offline Rauch–Tung–Striebel smoothing: the track rows are the smoothed ones (v, λ, μ, s
+    /// consistent with the final mass of each braking event). Each segment of the log between the
+    /// points where the filter restarts (stop start, standstill, driven wheel, gap, every 10 s of
+    /// coasting) is smoothed and written as soon as it and its braking event are closed, so memory
+    /// is bounded by the longest segment, not by the log: a log of N frames whose longest segment
+    /// has n frames needs about 2 KB × n on top of the forward run with the bank (≈ 0.4 MB per
+    /// second of a stop with wheel speeds and brake at 100 Hz), 0.45 KB × n with the paper filter,
+    /// whatever N. Measured peak RSS (bank): 12 simulated stops one after another (13 530 frames)
+    /// 11.4 MB (5.3 MB without --smooth); one 22 s snow stop from 40 m/s (4 384 frames, one
+    /// segment) 14.1 MB.
     #[arg(long)]
     pub smooth: bool,
     /// Write a JSON summary: final mass ± σ, road class, braking events, NIS statistics,
