@@ -6,7 +6,6 @@ use crate::error::{Error, Result};
 use crate::logfmt::{Input, InputArgs, ReadStats};
 use crate::pipeline::{Pipeline, Stats};
 use crate::surface::Surface;
-use crate::track::TrackSink;
 use crate::track::csv::CsvTrack;
 use crate::vehicle::Vehicle;
 use std::path::PathBuf;
@@ -39,11 +38,16 @@ pub struct Args {
     pub input: InputArgs,
     #[command(flatten)]
     pub model: ModelArgs,
-    /// Offline Rauch–Tung–Striebel smoothing: the track is written after a backward pass
-    /// over the stored forward pass (v, λ, μ, s consistent with the final mass). Memory grows
-    /// with the log: about 2.7 KB per decoded (wheel-speed, brake, …) frame for the bank, 0.6 KB
-    /// for the paper filter; a log with wheel speeds and brake at 100 Hz needs ≈ 0.55 MB per
-    /// second of recording with the bank (measured peak RSS, 22 s snow stop).
+    /// Offline Rauch–Tung–Striebel smoothing: the track rows are the smoothed ones (v, λ, μ, s
+    /// consistent with the final mass of each braking event). Each segment of the log between the
+    /// points where the filter restarts (stop start, standstill, driven wheel, gap, every 10 s of
+    /// coasting) is smoothed and written as soon as it and its braking event are closed, so memory
+    /// is bounded by the longest segment, not by the log: a log of N frames whose longest segment
+    /// has n frames needs about 2 KB × n on top of the forward run with the bank (≈ 0.4 MB per
+    /// second of a stop with wheel speeds and brake at 100 Hz), 0.45 KB × n with the paper filter,
+    /// whatever N. Measured peak RSS (bank): 12 simulated stops one after another (13 530 frames)
+    /// 11.4 MB (5.3 MB without --smooth); one 22 s snow stop from 40 m/s (4 384 frames, one
+    /// segment) 14.1 MB.
     #[arg(long)]
     pub smooth: bool,
     /// Write a JSON summary: final mass ± σ, road class, braking events, NIS statistics,
@@ -66,13 +70,8 @@ pub fn run(a: &Args) -> Result<()> {
     }
     let mut input = Input::open(&a.log, &a.input)?.with_progress(!a.quiet && a.output != "-");
     let mut pipe = Pipeline::new(decoder, estimator);
-    let track = CsvTrack::create(&a.output)?;
-    let mut smoothed_track = if a.smooth {
-        Some(track)
-    } else {
-        pipe.sinks.push(Box::new(track));
-        None
-    };
+    pipe.smooth = a.smooth;
+    pipe.sinks.push(Box::new(CsvTrack::create(&a.output)?));
     // Create the summary file now, so that a bad path fails before the run.
     let summary_file = match &a.summary {
         Some(p) => Some(
@@ -100,14 +99,6 @@ pub fn run(a: &Args) -> Result<()> {
             "{log}: no frame of the wheel-speed or brake messages found ({} frames read)",
             read.frames
         )));
-    }
-    if let Some(t) = smoothed_track.as_mut() {
-        let name = t.name().to_string();
-        let io = |e| Error::io(format!("writing {name}"), e);
-        for e in pipe.estimator.smoothed() {
-            t.row(&e).map_err(io)?;
-        }
-        t.finish().map_err(io)?;
     }
     let fs = pipe.estimator.summary();
     if let (Some(f), Some(p)) = (summary_file, &a.summary) {

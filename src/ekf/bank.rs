@@ -366,7 +366,12 @@ pub struct BankFilter {
     beyond_since: Option<f64>,
     stale: bool,
     smoothing: bool,
-    marks: Vec<([usize; K], Estimate, [f64; 4])>,
+    marks: Vec<([usize; K], Estimate)>,
+    /// Points where every member's history has a break: (rows of `marks` output before it,
+    /// the break's index in each member's history). Ascending.
+    cuts: Vec<(usize, [usize; K])>,
+    /// Time of the last cut.
+    cut_t: f64,
     event_p: Vec<(f64, f64, [f64; 4])>,
     standstill: bool,
     moving: usize,
@@ -421,6 +426,8 @@ impl BankFilter {
             stale: false,
             smoothing: false,
             marks: Vec::new(),
+            cuts: Vec::new(),
+            cut_t: f64::NEG_INFINITY,
             event_p: Vec::new(),
             standstill: false,
             moving: 0,
@@ -497,6 +504,7 @@ impl BankFilter {
         let w = omega.max(0.0);
         let cfg = self.cfg;
         let keep = self.initialised;
+        self.break_all();
         for m in self.members.iter_mut() {
             let (s, ps, mass, pm, b, pb) = if keep {
                 let (y, py) = to_physical(&m.ekf.x, &m.ekf.p);
@@ -522,7 +530,6 @@ impl BankFilter {
             ]));
             let (x, p) = from_physical(&x, &p);
             let (rej, upd) = (m.ekf.rejected, m.ekf.updates);
-            m.ekf.mark_break();
             let hist = m.ekf.history.take();
             m.ekf = Ekf::new(x, p, cfg.core);
             m.ekf.rejected = rej;
@@ -542,9 +549,9 @@ impl BankFilter {
         let r = self.r;
         let q_v = self.cfg.q_v * 0.01;
         let r_w = self.cfg.omega_sd.powi(2);
+        self.break_all();
         for mb in self.members.iter_mut() {
             let e = &mut mb.ekf;
-            e.mark_break();
             e.x[W] = z.max(0.0);
             for c in 0..N {
                 e.p[(W, c)] = 0.0;
@@ -578,6 +585,7 @@ impl BankFilter {
             .map(|((x, c), p)| p * (c[(M, M)] + (x[M] - m_mix).powi(2)))
             .sum();
         let s_var = self.cfg.s_sd.powi(2);
+        self.break_all();
         for (mb, (mut x, mut c)) in self.members.iter_mut().zip(phys) {
             x[M] = m_mix;
             x[S] = 1.0;
@@ -592,7 +600,6 @@ impl BankFilter {
             c[(M, M)] = v_mix;
             c[(S, S)] = s_var;
             let (xi, pi) = from_physical(&x, &c);
-            mb.ekf.mark_break();
             mb.ekf.x = xi;
             mb.ekf.p = floor_eigen(&pi, &mb.model.scales(), self.cfg.core.eig_floor);
             mb.logp = (1.0 / K as f64).ln();
@@ -621,6 +628,7 @@ impl BankFilter {
         for (j, c) in cbar.iter_mut().enumerate() {
             *c = (0..K).map(|i| pi(i, j) * p[i]).sum();
         }
+        self.break_all();
         for j in 0..K {
             let w: Vec<f64> = (0..K).map(|i| pi(i, j) * p[i] / cbar[j]).collect();
             let mut x0 = old[j].0;
@@ -646,7 +654,6 @@ impl BankFilter {
             }
             let (x0, p0) = from_physical(&x0, &p0);
             let m = &mut self.members[j];
-            m.ekf.mark_break();
             m.ekf.x = x0;
             m.ekf.p = floor_eigen(&p0, &m.model.scales(), self.cfg.core.eig_floor);
         }
@@ -671,8 +678,8 @@ impl BankFilter {
         }
         let cfg = self.cfg;
         if self.standstill {
+            self.break_all();
             for m in self.members.iter_mut() {
-                m.ekf.mark_break();
                 m.ekf.p[(W, W)] += cfg.q_omega * dt;
                 m.ekf.p[(V, V)] += cfg.q_v * dt;
                 m.ekf.p[(B, B)] += cfg.q_bias * dt;
@@ -686,11 +693,13 @@ impl BankFilter {
         // While the torque moves, the ramp continues between samples: torque uncertainty
         // grows by a fraction of the last jump in excess of the noise.
         let ramp = (cfg.tb_hold_factor * self.tb_jump).powi(2);
+        if ramp > 0.0 {
+            self.break_all();
+        }
         for m in self.members.iter_mut() {
             m.model.q = cfg.q(braking);
             m.model.q[T] = self.q_torque;
             if ramp > 0.0 {
-                m.ekf.mark_break();
                 m.ekf.p[(T, T)] += ramp;
             }
             m.ekf.predict(&m.model, &(), dt);
@@ -825,9 +834,9 @@ impl BankFilter {
         } else if v_mix < cfg.v_standstill && z.abs() * r < enter {
             self.standstill = true;
             self.moving = 0;
+            self.break_all();
             for m in self.members.iter_mut() {
                 let e = &mut m.ekf;
-                e.mark_break();
                 e.x[W] = 0.0;
                 e.x[V] = 0.0;
                 for i in [W, V] {
@@ -891,7 +900,11 @@ impl BankFilter {
             for (o, m) in mk.iter_mut().zip(&self.members) {
                 *o = m.ekf.history_len();
             }
-            self.marks.push((mk, est, est.p_surface));
+            self.marks.push((mk, est));
+            if self.event.is_none() && t - self.cut_t > super::SMOOTH_COAST_SEGMENT_S {
+                // Long coasting: cut here so that the stretch can be smoothed and dropped.
+                self.break_all();
+            }
         }
         est
     }
@@ -976,7 +989,7 @@ impl BankFilter {
             .iter()
             .enumerate()
             .map(|(k, m)| {
-                let marks: Vec<usize> = self.marks.iter().map(|(mk, _, _)| mk[k]).collect();
+                let marks: Vec<usize> = self.marks.iter().map(|(mk, _)| mk[k]).collect();
                 let hist = m.ekf.history.as_deref().unwrap_or(&[]);
                 rts(hist, (m.ekf.x, m.ekf.p), &marks)
             })
@@ -985,15 +998,98 @@ impl BankFilter {
         if let (Some(ev), Some(l)) = (&self.event, &self.last) {
             event_p.push((ev.start, l.t, self.probabilities()));
         }
-        self.marks
+        self.smoothed_rows(&self.marks, &per_member, &event_p)
+    }
+
+    /// Streaming form of [`BankFilter::smoothed`]: smooth and return the rows before the
+    /// last cut (a break in every member) whose class weights are known (all rows before an
+    /// open braking event), and drop their records. Rows equal those of `smoothed()` over
+    /// the whole run.
+    pub fn drain_smoothed(&mut self) -> Vec<Estimate> {
+        if !self.smoothing {
+            return Vec::new();
+        }
+        let ready = match &self.event {
+            Some(ev) => self.marks.partition_point(|(_, f)| f.t < ev.start),
+            None => self.marks.len(),
+        };
+        let c = self.cuts.partition_point(|(n, _)| *n <= ready);
+        if c == 0 {
+            return Vec::new();
+        }
+        let (n, jb) = self.cuts[c - 1];
+        self.cuts.drain(..c);
+        let mut per_member = Vec::with_capacity(K);
+        for (k, m) in self.members.iter_mut().enumerate() {
+            let hist = m.ekf.take_history_through(jb[k]);
+            let marks: Vec<usize> = self.marks[..n].iter().map(|(mk, _)| mk[k]).collect();
+            per_member.push(
+                super::core::rts_through_break(&hist, &marks)
+                    .expect("a cut is at a break in every member"),
+            );
+        }
+        let rows = self.smoothed_rows(&self.marks[..n], &per_member, &self.event_p);
+        self.marks.drain(..n);
+        for (mk, _) in self.marks.iter_mut() {
+            for k in 0..K {
+                mk[k] -= jb[k] + 1;
+            }
+        }
+        for (_, cj) in self.cuts.iter_mut() {
+            for k in 0..K {
+                cj[k] -= jb[k] + 1;
+            }
+        }
+        for (cn, _) in self.cuts.iter_mut() {
+            *cn -= n;
+        }
+        if let Some(last) = rows.last() {
+            self.event_p.retain(|(_, end, _)| *end >= last.t);
+        }
+        rows
+    }
+
+    /// Records of the forward pass currently stored for smoothing (all classes).
+    pub fn stored_records(&self) -> usize {
+        self.members.iter().map(|m| m.ekf.history_len()).sum()
+    }
+
+    /// Mark a break in every member's history (before changing the states from outside the
+    /// filter equations) and remember it as a cut for [`BankFilter::drain_smoothed`].
+    fn break_all(&mut self) {
+        if !self.smoothing {
+            return;
+        }
+        let mut jb = [0; K];
+        for (j, m) in jb.iter_mut().zip(self.members.iter_mut()) {
+            *j = m.ekf.history_len();
+            m.ekf.mark_break();
+        }
+        let n = self.marks.len();
+        self.cut_t = self.t;
+        match self.cuts.last_mut() {
+            Some(last) if last.0 == n => *last = (n, jb),
+            _ => self.cuts.push((n, jb)),
+        }
+    }
+
+    /// Smoothed rows from the members' smoothed states at `marks`, mixed with the class
+    /// probabilities at the end of each row's braking event (forward ones outside events).
+    fn smoothed_rows(
+        &self,
+        marks: &[([usize; K], Estimate)],
+        per_member: &[Vec<(Vector<N>, Matrix<N>)>],
+        event_p: &[(f64, f64, [f64; 4])],
+    ) -> Vec<Estimate> {
+        marks
             .iter()
             .enumerate()
-            .map(|(i, (_, f, pf))| {
+            .map(|(i, (_, f))| {
                 let p = event_p
                     .iter()
                     .find(|(a, b, _)| f.t >= *a && f.t <= *b)
                     .map(|(_, _, p)| *p)
-                    .unwrap_or(*pf);
+                    .unwrap_or(f.p_surface);
                 let mut states: Vec<(Vector<N>, Matrix<N>)> =
                     per_member.iter().map(|v| v[i]).collect();
                 for (m, (x, _)) in self.members.iter().zip(states.iter_mut()) {
@@ -1107,8 +1203,8 @@ impl Estimator for BankFilter {
                 }
                 if self.initialised && !self.stale {
                     if self.tb_jump > 0.0 {
+                        self.break_all();
                         for mb in self.members.iter_mut() {
-                            mb.ekf.mark_break();
                             mb.ekf.p[(T, T)] += self.tb_jump.powi(2);
                         }
                     }
@@ -1153,6 +1249,10 @@ impl Estimator for BankFilter {
 
     fn smoothed(&self) -> Vec<Estimate> {
         BankFilter::smoothed(self)
+    }
+
+    fn drain_smoothed(&mut self) -> Vec<Estimate> {
+        BankFilter::drain_smoothed(self)
     }
 
     fn summary(&self) -> Summary {
