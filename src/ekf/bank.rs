@@ -1288,13 +1288,10 @@ impl Estimator for BankFilter {
             },
             nis_mean: self.monitor.run_mean(),
             wheel_updates: self.wheel_updates,
+            // The most probable class's filter: the other classes' filters reject the
+            // samples their curve cannot explain, which says nothing about the log.
             rejected: self.input_rejected
-                + self
-                    .members
-                    .iter()
-                    .map(|m| m.ekf.rejected)
-                    .max()
-                    .unwrap_or(0),
+                + self.members.get(self.map).map_or(0, |m| m.ekf.rejected),
             events,
         }
     }
