@@ -4,7 +4,8 @@
 //! `start + (t_log − t_log_first) / speed`, computed from the log's own elapsed time and
 //! never from the sum of earlier sleeps, so no drift accumulates however long the log is.
 //! The wait is one `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)` per frame (with the
-//! thread's timer slack set to 1 ns), not a fixed polling tick: frames go out one by one,
+//! thread's timer slack set to 1 ns) to [`SPIN_NS`] before the deadline, then a spin on the
+//! clock, not a fixed polling tick: frames go out one by one,
 //! not in bursts. A late frame is sent at once; later deadlines are unaffected.
 
 use super::socket::{CanIface, IdFilter};
@@ -19,6 +20,11 @@ pub trait Clock {
     fn now(&self) -> u64;
     fn sleep_until(&mut self, t: u64);
 }
+
+/// How long before a deadline the wait stops sleeping and spins on the clock (ns). Costs at
+/// most this much CPU per frame (6% of a core at 200 frames/s), and takes the scheduler's
+/// wake-up latency out of the send time.
+pub const SPIN_NS: u64 = 300_000;
 
 /// `CLOCK_MONOTONIC` with absolute-deadline sleeps.
 pub struct Monotonic;
@@ -45,16 +51,24 @@ impl Clock for Monotonic {
             .unwrap_or(0)
     }
     fn sleep_until(&mut self, t: u64) {
-        let ts = nix::sys::time::TimeSpec::new(
-            (t / 1_000_000_000) as libc::time_t,
-            (t % 1_000_000_000) as libc::c_long,
-        );
-        // EINTR: the caller re-checks the clock and its stop flag.
-        let _ = clock_nanosleep(
-            ClockId::CLOCK_MONOTONIC,
-            ClockNanosleepFlags::TIMER_ABSTIME,
-            &ts,
-        );
+        // Sleep to SPIN_NS before the deadline, then spin on the clock: a wake-up from a
+        // sleep is late by the scheduler's latency, a spin is not.
+        if t > self.now() + SPIN_NS {
+            let s = t - SPIN_NS;
+            let ts = nix::sys::time::TimeSpec::new(
+                (s / 1_000_000_000) as libc::time_t,
+                (s % 1_000_000_000) as libc::c_long,
+            );
+            // EINTR: the caller re-checks the clock and its stop flag.
+            let _ = clock_nanosleep(
+                ClockId::CLOCK_MONOTONIC,
+                ClockNanosleepFlags::TIMER_ABSTIME,
+                &ts,
+            );
+        }
+        while self.now() < t {
+            std::hint::spin_loop();
+        }
     }
 }
 
