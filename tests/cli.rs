@@ -441,3 +441,28 @@ fn info_counts_frames_per_bus_beyond_the_interned_names() {
     assert!(buses.contains("vcan299 (2 frames)"), "{buses}");
     assert!(buses.contains("vcan298 (1 frames)"), "{buses}");
 }
+
+#[test]
+fn a_bad_output_path_of_simulate_leaves_no_file_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.log");
+    let truth = dir.path().join("truth.csv");
+    let out = canekf()
+        .args(["simulate", "-o"])
+        .arg(&log)
+        .arg("--truth")
+        .arg(dir.path().join("missing/truth.csv"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(!log.exists(), "a log was left behind");
+    let out = canekf()
+        .args(["simulate", "-o"])
+        .arg(dir.path().join("missing/run.log"))
+        .arg("--truth")
+        .arg(&truth)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(!truth.exists(), "a truth file was left behind");
+}

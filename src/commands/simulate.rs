@@ -298,7 +298,6 @@ pub fn run(a: &Args) -> Result<()> {
             "--truth - and -o - cannot both go to standard output: give one a file",
         ));
     }
-    let mut log: Box<dyn LogWriter> = logfmt::create(&a.output, a.format)?;
     let truth_name = a.truth.as_ref().map(|p| match truth_to_stdout {
         true => "standard output".to_string(),
         false => p.display().to_string(),
@@ -313,6 +312,17 @@ pub fn run(a: &Args) -> Result<()> {
             )
         })),
         None => None,
+    };
+    // The log after the truth file, so that a bad path of either leaves no file behind.
+    let mut log: Box<dyn LogWriter> = match logfmt::create(&a.output, a.format) {
+        Ok(l) => l,
+        Err(e) => {
+            if let (Some(p), false) = (&a.truth, truth_to_stdout) {
+                drop(truth.take());
+                let _ = std::fs::remove_file(p);
+            }
+            return Err(e);
+        }
     };
     let truth_err_of = |e: std::io::Error| {
         Error::io(
