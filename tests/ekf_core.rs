@@ -7,7 +7,7 @@ use canekf::ekf::MeasKind;
 use canekf::ekf::core::{
     CoreConfig, Ekf, Matrix, Model, Row, Vector, discretize_q, joseph_update, short_update,
 };
-use ekf_common::Rng;
+use ekf_common::{Cv, Rng};
 use nalgebra::DMatrix;
 
 fn random_spd<const N: usize>(rng: &mut Rng) -> Matrix<N> {
@@ -53,27 +53,6 @@ fn joseph_form_stays_psd_with_a_zeroed_gain_row_but_short_form_does_not() {
     assert!((j[(2, 2)] - p[(2, 2)]).abs() < 1e-14);
     let sh = short_update(&p, &h, &k);
     assert!((sh - sh.transpose()).amax() > 1e-6);
-}
-
-/// Constant-velocity model x = [p, v], ṗ = v, v̇ = w, E[w²] = q.
-struct Cv {
-    q: f64,
-}
-
-impl Model<2> for Cv {
-    type Input = ();
-    fn f(&self, x: &Vector<2>, _: &()) -> Vector<2> {
-        Vector::<2>::new(x[1], 0.0)
-    }
-    fn jacobian(&self, _: &Vector<2>, _: &()) -> Matrix<2> {
-        Matrix::<2>::new(0.0, 1.0, 0.0, 0.0)
-    }
-    fn q_c(&self, _: &Vector<2>) -> Matrix<2> {
-        Matrix::<2>::new(0.0, 0.0, 0.0, self.q)
-    }
-    fn observe(&self, x: &Vector<2>, kind: MeasKind) -> Option<(f64, Row<2>)> {
-        (kind == MeasKind::WheelSpeed).then(|| (x[0], Row::<2>::new(1.0, 0.0)))
-    }
 }
 
 #[test]

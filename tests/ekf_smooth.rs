@@ -3,33 +3,13 @@
 
 mod ekf_common;
 
-use canekf::ekf::core::{CoreConfig, Ekf, Matrix, Model, Row, Vector, rts};
+use canekf::ekf::core::{CoreConfig, Ekf, Matrix, Row, Vector, rts};
 use canekf::ekf::paper::{PaperConfig, PaperFilter};
 use canekf::ekf::{Estimator, MeasKind, simfeed};
 use canekf::sim::{self, SimConfig};
 use canekf::surface::Surface;
 use canekf::vehicle::Vehicle;
-use ekf_common::Rng;
-
-struct Cv {
-    q: f64,
-}
-
-impl Model<2> for Cv {
-    type Input = ();
-    fn f(&self, x: &Vector<2>, _: &()) -> Vector<2> {
-        Vector::<2>::new(x[1], 0.0)
-    }
-    fn jacobian(&self, _: &Vector<2>, _: &()) -> Matrix<2> {
-        Matrix::<2>::new(0.0, 1.0, 0.0, 0.0)
-    }
-    fn q_c(&self, _: &Vector<2>) -> Matrix<2> {
-        Matrix::<2>::new(0.0, 0.0, 0.0, self.q)
-    }
-    fn observe(&self, x: &Vector<2>, kind: MeasKind) -> Option<(f64, Row<2>)> {
-        (kind == MeasKind::WheelSpeed).then(|| (x[0], Row::<2>::new(1.0, 0.0)))
-    }
-}
+use ekf_common::{Cv, Rng};
 
 #[test]
 fn rts_equals_the_textbook_smoother_on_a_linear_model() {

@@ -3,8 +3,31 @@
 //! ω measured with white noise. Deterministic noise (xorshift + Box–Muller).
 #![allow(dead_code)]
 
+use canekf::ekf::core::{Matrix, Model, Row, Vector};
 use canekf::ekf::{MeasKind, Measurement};
 use canekf::surface::Surface;
+
+/// Constant-velocity model x = [p, v], ṗ = v, v̇ = w, E[w²] = q, measured p (as
+/// `MeasKind::WheelSpeed`): a linear model with textbook answers.
+pub struct Cv {
+    pub q: f64,
+}
+
+impl Model<2> for Cv {
+    type Input = ();
+    fn f(&self, x: &Vector<2>, _: &()) -> Vector<2> {
+        Vector::<2>::new(x[1], 0.0)
+    }
+    fn jacobian(&self, _: &Vector<2>, _: &()) -> Matrix<2> {
+        Matrix::<2>::new(0.0, 1.0, 0.0, 0.0)
+    }
+    fn q_c(&self, _: &Vector<2>) -> Matrix<2> {
+        Matrix::<2>::new(0.0, 0.0, 0.0, self.q)
+    }
+    fn observe(&self, x: &Vector<2>, kind: MeasKind) -> Option<(f64, Row<2>)> {
+        (kind == MeasKind::WheelSpeed).then(|| (x[0], Row::<2>::new(1.0, 0.0)))
+    }
+}
 
 pub struct Rng(u64);
 
