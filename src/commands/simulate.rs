@@ -100,7 +100,7 @@ pub struct Args {
     pub quiet: bool,
 }
 
-fn parse_kind_value(s: &str) -> std::result::Result<(SensorKind, f64), String> {
+pub(crate) fn parse_kind_value(s: &str) -> std::result::Result<(SensorKind, f64), String> {
     use clap::ValueEnum;
     let (k, v) = s
         .split_once('=')
@@ -113,6 +113,43 @@ fn parse_kind_value(s: &str) -> std::result::Result<(SensorKind, f64), String> {
         return Err(format!("`{v}` must be a non-negative number"));
     }
     Ok((kind, value))
+}
+
+/// The simulator's default sensors of `kinds` with the `--rate` / `--noise` overrides
+/// (the last one given for a kind wins).
+pub(crate) fn sensor_specs(
+    kinds: &[SensorKind],
+    rate: &[(SensorKind, f64)],
+    noise: &[(SensorKind, f64)],
+) -> Result<Vec<SensorSpec>> {
+    let defaults = SimConfig::default_sensors();
+    let specs: Vec<SensorSpec> = kinds
+        .iter()
+        .map(|k| {
+            let mut s = defaults
+                .iter()
+                .copied()
+                .find(|d| d.kind == *k)
+                .unwrap_or_else(|| SensorSpec::default_for(*k));
+            if let Some((_, r)) = rate.iter().rev().find(|(kk, _)| kk == k) {
+                s.rate_hz = *r;
+            }
+            if let Some((_, n)) = noise.iter().rev().find(|(kk, _)| kk == k) {
+                s.noise_sd = *n;
+            }
+            s
+        })
+        .collect();
+    for s in &specs {
+        if !(s.rate_hz > 0.0 && s.rate_hz <= 10_000.0) {
+            return Err(Error::input(format!(
+                "--rate for {} must be in (0, 10000] Hz, got {}",
+                s.kind.name(),
+                s.rate_hz
+            )));
+        }
+    }
+    Ok(specs)
 }
 
 impl Args {
@@ -141,40 +178,9 @@ impl Args {
         if let Some(x) = self.v_stop {
             c.v_stop = x;
         }
-        let defaults = SimConfig::default_sensors();
-        c.sensors = self
-            .sensors
-            .iter()
-            .map(|k| {
-                let mut s = defaults
-                    .iter()
-                    .copied()
-                    .find(|d| d.kind == *k)
-                    .unwrap_or(SensorSpec {
-                        kind: *k,
-                        rate_hz: 100.0,
-                        noise_sd: 0.0,
-                    });
-                if let Some((_, r)) = self.rate.iter().rev().find(|(kk, _)| kk == k) {
-                    s.rate_hz = *r;
-                }
-                if let Some((_, n)) = self.noise.iter().rev().find(|(kk, _)| kk == k) {
-                    s.noise_sd = *n;
-                }
-                s
-            })
-            .collect();
+        c.sensors = sensor_specs(&self.sensors, &self.rate, &self.noise)?;
         if !c.sensors.iter().any(|s| s.kind == SensorKind::WheelSpeeds) {
             return Err(Error::input("--sensors must include wheel-speeds"));
-        }
-        for s in &c.sensors {
-            if !(s.rate_hz > 0.0 && s.rate_hz <= 10_000.0) {
-                return Err(Error::input(format!(
-                    "--rate for {} must be in (0, 10000] Hz, got {}",
-                    s.kind.name(),
-                    s.rate_hz
-                )));
-            }
         }
         let positive = [
             ("--mass", c.mass_kg),

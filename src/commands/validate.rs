@@ -9,11 +9,12 @@
 use crate::ekf::bank::BankConfig;
 use crate::ekf::paper::PaperConfig;
 use crate::ekf::validate::{
-    FilterChoice, MASS_TIMES, Metrics, RunSpec, SETTLE_BAND_PCT, evaluate, run_one,
+    FRICTION_SCALE_RANGE, FilterChoice, MASS_GUESS_SPREAD, MASS_TIMES, Metrics, RunSpec, SETTLE_BAND_PCT, evaluate, run_one,
 };
 use crate::error::{Error, Result};
 use crate::sim::rng::Rng;
-use crate::sim::{SensorKind, SensorSpec};
+use crate::commands::simulate::{parse_kind_value, sensor_specs};
+use crate::sim::SensorKind;
 use crate::surface::Surface;
 use crate::vehicle::Vehicle;
 use std::path::PathBuf;
@@ -41,8 +42,7 @@ pub struct Args {
     /// Vehicle file (TOML): the simulator's truth and the filter's prior.
     #[arg(long)]
     pub vehicle: Option<PathBuf>,
-    /// Sensors, comma-separated (the default sensors at 100 Hz with their default noise;
-    /// vehicle-speed is sampled at 10 Hz).
+    /// Sensors, comma-separated (the simulator's default sensors: 100 Hz, default noise).
     #[arg(
         long,
         value_enum,
@@ -50,6 +50,13 @@ pub struct Args {
         default_value = "wheel-speeds,brake"
     )]
     pub sensors: Vec<SensorKind>,
+    /// Sensor rate, KIND=HZ (repeatable), e.g. vehicle-speed=10 for a GPS-like reference.
+    #[arg(long, value_name = "KIND=HZ", value_parser = parse_kind_value)]
+    pub rate: Vec<(SensorKind, f64)>,
+    /// Sensor white-noise standard deviation in SI units, KIND=SD (repeatable). The filter
+    /// is told the same value.
+    #[arg(long, value_name = "KIND=SD", value_parser = parse_kind_value)]
+    pub noise: Vec<(SensorKind, f64)>,
     /// Surfaces to validate (default: all four), comma-separated.
     #[arg(long, value_enum, value_delimiter = ',')]
     pub surface: Vec<Surface>,
@@ -97,18 +104,7 @@ pub fn run(a: &Args) -> Result<()> {
     } else {
         a.surface.clone()
     };
-    let sensors: Vec<SensorSpec> = a
-        .sensors
-        .iter()
-        .map(|&k| {
-            let s = SensorSpec::default_for(k);
-            if k == SensorKind::VehicleSpeed {
-                SensorSpec { rate_hz: 10.0, ..s }
-            } else {
-                s
-            }
-        })
-        .collect();
+    let sensors = sensor_specs(&a.sensors, &a.rate, &a.noise)?;
     let gain_factor = 1.0 + a.gain_error / 100.0;
     let filter = match a.filter {
         FilterKind::Paper => FilterChoice::Paper(PaperConfig::default()),
@@ -134,15 +130,19 @@ pub fn run(a: &Args) -> Result<()> {
         );
     }
     let mut rng = Rng::new(a.seed);
+    let (lo, hi) = FRICTION_SCALE_RANGE;
     let mut rows = Vec::new();
     for &surface in &surfaces {
         let mut results = Vec::with_capacity(a.runs as usize);
         for _ in 0..a.runs {
             let spec = RunSpec {
                 surface,
-                friction_scale: 0.9 + 0.2 * rng.uniform(),
+                friction_scale: lo + (hi - lo) * rng.uniform(),
                 mass_true: vehicle.mass_kg,
-                mass_guess: vehicle.mass_kg * (0.7 + 0.6 * rng.uniform()),
+                mass_guess: vehicle.mass_kg
+                    * (1.0 + MASS_GUESS_SPREAD * (2.0 * rng.uniform() - 1.0)),
+                mass_prior_sd: RunSpec::protocol_mass_sd(vehicle.mass_kg),
+                scale_prior_sd: RunSpec::protocol_scale_sd(),
                 seed: rng.next_u64(),
                 sensors: sensors.clone(),
                 gain_factor,

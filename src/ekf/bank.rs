@@ -49,6 +49,10 @@ pub struct BankConfig {
     /// Process noise spectral densities (unit²/s) of ω and v.
     pub q_omega: f64,
     pub q_v: f64,
+    /// Factor on q_v while braking, per class in [`Surface::ALL`] order: the vehicle-speed
+    /// noise stands for the linearisation error of the speed equation, which over a long
+    /// stop on a low-friction curve is larger (docs/ESTIMATOR.md, "Consistency").
+    pub q_v_braking: [f64; K],
     /// Not braking, a wheel-speed NIS above this with the wheel faster than predicted re-pins
     /// it to free rolling at the measured ω (a driven or accelerating wheel; a slower wheel
     /// is more likely a brake onset whose torque sample has not arrived yet).
@@ -141,6 +145,7 @@ impl Default for BankConfig {
             brake_gain_sd: 0.02,
             q_omega: 1e-3,
             q_v: 1e-5,
+            q_v_braking: [0.1, 0.1, 0.1, 1.0],
             drive_nis: 9.0,
             q_s_stop: 1e-4_f64.powi(2),
             q_s_drive: 0.05_f64.powi(2),
@@ -474,6 +479,43 @@ impl BankFilter {
             .collect()
     }
 
+    /// The reported estimate of [ω, v, μ, m] as one Gaussian: the mixture over the classes
+    /// (probability-weighted covariances plus the spread of the means), each class's
+    /// covariance mapped from its state by the Jacobian of (ω, v, s·μ_class(λ), κ/s), the
+    /// brake-calibration consider term on the mass. These four mean the same in every class
+    /// (s does not: it scales a different curve in each), so this is what the validation's
+    /// NEES checks.
+    pub fn reported(&self) -> (nalgebra::Vector4<f64>, nalgebra::Matrix4<f64>) {
+        let p = self.probabilities();
+        let per: Vec<(nalgebra::Vector4<f64>, nalgebra::Matrix4<f64>)> = self
+            .members
+            .iter()
+            .map(|m| {
+                let x = &m.ekf.x;
+                let (mu, dmu) = m.model.mu(x);
+                let mass = x[K_] / x[S];
+                let mut g = nalgebra::SMatrix::<f64, 4, N>::zeros();
+                g[(0, W)] = 1.0;
+                g[(1, V)] = 1.0;
+                for c in 0..N {
+                    g[(2, c)] = dmu[c];
+                }
+                g[(3, S)] = -x[K_] / (x[S] * x[S]);
+                g[(3, K_)] = 1.0 / x[S];
+                let mut c = g * m.ekf.p * g.transpose();
+                c[(3, 3)] += (mass * self.cfg.brake_gain_sd).powi(2);
+                (nalgebra::Vector4::new(x[W], x[V], mu, mass), c)
+            })
+            .collect();
+        let mean: nalgebra::Vector4<f64> = per.iter().zip(p).map(|((x, _), w)| x * w).sum();
+        let cov = per
+            .iter()
+            .zip(p)
+            .map(|((x, c), w)| (c + (x - mean) * (x - mean).transpose()) * w)
+            .sum();
+        (mean, cov)
+    }
+
     /// NIS of each class's last wheel-speed update.
     pub fn member_nis(&self) -> [f64; 4] {
         let mut out = [0.0; 4];
@@ -696,8 +738,11 @@ impl BankFilter {
         if ramp > 0.0 {
             self.break_all();
         }
-        for m in self.members.iter_mut() {
+        for (k, m) in self.members.iter_mut().enumerate() {
             m.model.q = cfg.q(braking);
+            if braking {
+                m.model.q[V] *= cfg.q_v_braking[k];
+            }
             m.model.q[T] = self.q_torque;
             if ramp > 0.0 {
                 m.ekf.p[(T, T)] += ramp;

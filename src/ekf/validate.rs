@@ -1,8 +1,8 @@
 //! Monte Carlo validation harness: simulate, feed the samples straight into a filter, compare
 //! with the truth. Used by `canekf validate` and by the accuracy tests.
 
-use super::bank::{self, BankConfig, BankFilter};
-use super::core::{Matrix, Vector, chi2_mean_band};
+use super::bank::{BankConfig, BankFilter};
+use super::core::chi2_mean_band;
 use super::paper::{PaperConfig, PaperFilter};
 use super::{Estimate, Estimator, MeasKind, Measurement, Summary};
 use crate::error::Result;
@@ -26,6 +26,13 @@ pub struct RunSpec {
     pub mass_true: f64,
     /// The estimator's initial mass guess (the vehicle file's `mass_kg`).
     pub mass_guess: f64,
+    /// The filter's prior σ of the mass (kg) and of the friction scale: the spread the
+    /// Monte Carlo draws the guess and the scale from ([`MASS_GUESS_SPREAD`],
+    /// [`FRICTION_SCALE_RANGE`]), so that the NEES measures consistency (it does only when
+    /// the truth is drawn from the prior). `canekf estimate` uses the vehicle file's
+    /// `mass_sd_kg` and σ_s = 0.1 instead.
+    pub mass_prior_sd: f64,
+    pub scale_prior_sd: f64,
     pub seed: u64,
     pub sensors: Vec<SensorSpec>,
     /// True brake gain / the vehicle file's gain (1.0 = calibrated). With ≠ 1 the filter gets
@@ -34,7 +41,27 @@ pub struct RunSpec {
     pub filter: FilterChoice,
 }
 
+/// The initial mass guess is drawn uniformly within ±this fraction of the true mass.
+pub const MASS_GUESS_SPREAD: f64 = 0.3;
+/// The true friction scale is drawn uniformly from this range.
+pub const FRICTION_SCALE_RANGE: (f64, f64) = (0.9, 1.1);
+
+/// Standard deviation of a uniform distribution over [a, b].
+fn uniform_sd(a: f64, b: f64) -> f64 {
+    (b - a) / 12f64.sqrt()
+}
+
 impl RunSpec {
+    /// Prior σ of the mass matched to the guess spread (17.3 % of the mass).
+    pub fn protocol_mass_sd(mass: f64) -> f64 {
+        mass * uniform_sd(-MASS_GUESS_SPREAD, MASS_GUESS_SPREAD)
+    }
+
+    /// Prior σ of the friction scale matched to [`FRICTION_SCALE_RANGE`] (0.058).
+    pub fn protocol_scale_sd() -> f64 {
+        uniform_sd(FRICTION_SCALE_RANGE.0, FRICTION_SCALE_RANGE.1)
+    }
+
     /// The default scenario on `surface` with the default sensors and the bank, tier A (the
     /// filter's torque is exact, so no brake-calibration term in the mass σ).
     pub fn new(surface: Surface, seed: u64) -> RunSpec {
@@ -43,6 +70,8 @@ impl RunSpec {
             friction_scale: 1.0,
             mass_true: Vehicle::default().mass_kg,
             mass_guess: Vehicle::default().mass_kg,
+            mass_prior_sd: RunSpec::protocol_mass_sd(Vehicle::default().mass_kg),
+            scale_prior_sd: RunSpec::protocol_scale_sd(),
             seed,
             sensors: SimConfig::default_sensors(),
             gain_factor: 1.0,
@@ -56,8 +85,11 @@ impl RunSpec {
 pub struct Row {
     pub est: Estimate,
     pub truth: TruthRow,
-    /// NEES of [ω, v, s, m] of the most probable class's filter (bank only).
+    /// NEES of the bank's reported [ω, v, μ, m] (the class mixture; bank only).
     pub nees: Option<f64>,
+    /// The normalised errors e_i²/P_ii of ω, v, μ, m (each 1 on average
+    /// for a consistent filter; what `examples/nees_components.rs` prints).
+    pub nees_parts: Option<[f64; 4]>,
 }
 
 /// A finished run.
@@ -73,8 +105,8 @@ fn noise(sensors: &[SensorSpec], kind: SensorKind) -> Option<f64> {
     sensors.iter().find(|s| s.kind == kind).map(|s| s.noise_sd)
 }
 
-/// The most probable class's index, state and covariance.
-type MemberState = (usize, Vector<{ bank::N }>, Matrix<{ bank::N }>);
+/// The bank's reported [ω, v, μ, m] and covariance ([`BankFilter::reported`]).
+type MemberState = (nalgebra::Vector4<f64>, nalgebra::Matrix4<f64>);
 
 /// Simulate one run and filter it.
 pub fn run_one(spec: &RunSpec, vehicle: &Vehicle) -> Result<RunResult> {
@@ -92,6 +124,7 @@ pub fn run_one(spec: &RunSpec, vehicle: &Vehicle) -> Result<RunResult> {
     };
     let filter_vehicle = Vehicle {
         mass_kg: spec.mass_guess,
+        mass_sd_kg: spec.mass_prior_sd,
         ..vehicle.clone()
     };
     let omega_sd = noise(&spec.sensors, SensorKind::WheelSpeeds).unwrap_or(0.2);
@@ -119,6 +152,7 @@ pub fn run_one(spec: &RunSpec, vehicle: &Vehicle) -> Result<RunResult> {
                     tb_sd: tb_sd.max(1e-3),
                     vref_sd: noise(&spec.sensors, SensorKind::VehicleSpeed).unwrap_or(b.vref_sd),
                     ax_sd: noise(&spec.sensors, SensorKind::Accel).unwrap_or(b.ax_sd),
+                    s_sd: spec.scale_prior_sd,
                     ..b
                 },
             ))
@@ -142,12 +176,7 @@ pub fn run_one(spec: &RunSpec, vehicle: &Vehicle) -> Result<RunResult> {
         } else if let Some(f) = bank.as_mut()
             && let Some(e) = f.step(&m)
         {
-            let k = Surface::ALL
-                .iter()
-                .position(|s| *s == e.surface)
-                .unwrap_or(0);
-            let (_, x, p) = f.states()[k];
-            ests.push((e, Some((k, x, p))));
+            ests.push((e, Some(f.reported())));
         }
     };
     sim::run(&cfg, &truth_vehicle, &mut on_sample, &mut |t| {
@@ -162,17 +191,18 @@ pub fn run_one(spec: &RunSpec, vehicle: &Vehicle) -> Result<RunResult> {
         .into_iter()
         .zip(truth)
         .map(|((est, st), truth)| {
-            let nees = st.and_then(|(_, x, p)| {
-                let e = nalgebra::Vector4::new(
-                    x[0] - truth.omega,
-                    x[1] - truth.v,
-                    x[2] - spec.friction_scale,
-                    x[3] - spec.mass_true,
-                );
-                let p4 = p.fixed_view::<4, 4>(0, 0).into_owned();
-                p4.cholesky().map(|c| e.dot(&c.solve(&e)))
+            let err = st.map(|(x, p)| {
+                let t = nalgebra::Vector4::new(truth.omega, truth.v, truth.mu, spec.mass_true);
+                (x - t, p)
             });
-            Row { est, truth, nees }
+            let nees = err.and_then(|(e, p4)| p4.cholesky().map(|c| e.dot(&c.solve(&e))));
+            let nees_parts = err.map(|(e, p4)| std::array::from_fn(|i| e[i] * e[i] / p4[(i, i)]));
+            Row {
+                est,
+                truth,
+                nees,
+                nees_parts,
+            }
         })
         .collect();
     Ok(RunResult {

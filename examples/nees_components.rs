@@ -1,0 +1,174 @@
+//! Where the bank's NEES comes from: the normalised errors e²/P of ω, v, s and m of the
+//! reported class, averaged over Monte Carlo runs, at times after brake onset.
+//!
+//! `cargo run --release --example nees_components -- [SURFACE] [RUNS] [SENSORS]`
+//! e.g. `... -- snow 50 wheel-speeds,brake,accel`.
+
+use canekf::ekf::bank::BankConfig;
+use canekf::ekf::core::chi2_mean_band;
+use canekf::ekf::validate::{FilterChoice, RunSpec, evaluate, run_one};
+use canekf::sim::rng::Rng;
+use canekf::sim::{SensorKind, SensorSpec};
+use canekf::surface::Surface;
+use canekf::vehicle::Vehicle;
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let surface: Surface = args
+        .get(1)
+        .map(|s| clap::ValueEnum::from_str(s, true).expect("a surface name"))
+        .unwrap_or(Surface::DryAsphalt);
+    let runs: usize = args.get(2).map_or(50, |s| s.parse().expect("a run count"));
+    let sensors: Vec<SensorSpec> = args
+        .get(3)
+        .map_or("wheel-speeds,brake", |s| s.as_str())
+        .split(',')
+        .map(|k| {
+            let k: SensorKind = clap::ValueEnum::from_str(k, true).expect("a sensor name");
+            let mut s = SensorSpec::default_for(k);
+            if let Ok(v) = std::env::var(format!("NOISE_{}", k.name())) {
+                s.noise_sd = v.parse().expect("a noise σ");
+            }
+            s
+        })
+        .collect();
+    let vehicle = Vehicle::default();
+    let mut rng = Rng::new(1);
+    let results: Vec<_> = (0..runs)
+        .map(|_| {
+            let mut spec = RunSpec::new(surface, 0);
+            spec.friction_scale = 0.9 + 0.2 * rng.uniform();
+            spec.mass_guess = vehicle.mass_kg * (0.7 + 0.6 * rng.uniform());
+            spec.seed = rng.next_u64();
+            spec.sensors = sensors.clone();
+            if let FilterChoice::Bank(b) = &mut spec.filter {
+                tune(b);
+            }
+            run_one(&spec, &vehicle).expect("a valid run")
+        })
+        .collect();
+    let m = evaluate(&results);
+    let (lo, hi) = chi2_mean_band(runs, 4.0, 1.959964);
+    let n_min = results.iter().map(|r| r.rows.len()).min().unwrap_or(0);
+    let onset = results[0].onset;
+    let (mut below, mut above, mut total, mut sum) = (0, 0, 0, 0.0);
+    for i in 0..n_min {
+        if results[0].rows[i].est.t < onset + 0.2 {
+            continue;
+        }
+        let mean = results
+            .iter()
+            .map(|r| r.rows[i].nees.unwrap_or(f64::NAN))
+            .sum::<f64>()
+            / runs as f64;
+        total += 1;
+        sum += mean;
+        below += (mean < lo) as usize;
+        above += (mean > hi) as usize;
+    }
+    println!(
+        "{surface}: {runs} runs, NEES pass {:.2} (band [{lo:.2}, {hi:.2}]; below {:.2}, above {:.2}, mean {:.2}; mass RMSE % {:.2} {:.2} {:.2})",
+        m.nees_pass,
+        below as f64 / total as f64,
+        above as f64 / total as f64,
+        sum / total as f64,
+        m.mass_rmse_pct[0],
+        m.mass_rmse_pct[1],
+        m.mass_rmse_pct[2],
+    );
+    println!("   t-onset      ω      v      μ      m |  NEES");
+    if let Ok(k) = std::env::var("TRACE") {
+        // The run with the k-th largest NEES at TRACE_T s after onset.
+        let k: usize = k.parse().expect("an index");
+        let tt: f64 = std::env::var("TRACE_T").map_or(0.3, |s| s.parse().expect("seconds"));
+        let i = (0..n_min)
+            .find(|&i| results[0].rows[i].est.t >= onset + tt - 1e-9)
+            .expect("a row");
+        let mut idx: Vec<usize> = (0..runs).collect();
+        idx.sort_by(|a, b| {
+            results[*b].rows[i]
+                .nees
+                .unwrap_or(0.0)
+                .total_cmp(&results[*a].rows[i].nees.unwrap_or(0.0))
+        });
+        let r = &results[idx[k]];
+        println!("guess {:.3}, scale {:.3}", r.spec.mass_guess / r.spec.mass_true, r.spec.friction_scale);
+        println!("t ω ω̂ v v̂ λ λ̂ m̂ σm p_class nees parts");
+        for row in r.rows.iter().filter(|w| w.est.t >= onset - 0.02 && w.est.t <= onset + 0.6) {
+            let e = &row.est;
+            let p = e.p_surface;
+            println!(
+                "{:.2} {:.2} {:.2} {:.3} {:.3} {:.4} {:.4} {:.1} {:.1} [{:.2} {:.2} {:.2} {:.2}] {:.1} {:?}",
+                e.t - onset, row.truth.omega, e.omega, row.truth.v, e.v, row.truth.slip, e.slip, e.mass, e.mass_sd,
+                p[0], p[1], p[2], p[3], row.nees.unwrap_or(f64::NAN),
+                row.nees_parts.map(|a| a.map(|x| (x * 10.0).round() / 10.0))
+            );
+        }
+        return;
+    }
+    let times = [
+        0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.7, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0, 12.0,
+    ];
+    for dt in times {
+        let Some(i) = (0..n_min).find(|&i| results[0].rows[i].est.t >= onset + dt - 1e-9) else {
+            continue;
+        };
+        let mut parts = [0.0; 4];
+        let mut nees = 0.0;
+        for r in &results {
+            let row = &r.rows[i];
+            for (p, x) in parts.iter_mut().zip(row.nees_parts.unwrap_or([f64::NAN; 4])) {
+                *p += x / runs as f64;
+            }
+            nees += row.nees.unwrap_or(f64::NAN) / runs as f64;
+        }
+        let mut all: Vec<(f64, f64)> = results
+            .iter()
+            .map(|r| (r.rows[i].nees.unwrap_or(f64::NAN), r.spec.mass_guess / r.spec.mass_true))
+            .collect();
+        all.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let (mx, g) = all[all.len() - 1];
+        println!(
+            "{dt:>10.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} | {nees:>5.2}  median {:.2}, max {mx:.1} (guess {g:.2})",
+            parts[0],
+            parts[1],
+            parts[2],
+            parts[3],
+            all[all.len() / 2].0
+        );
+    }
+}
+
+/// `CANEKF_TUNE="name=value,..."`: override bank parameters for an experiment.
+fn tune(b: &mut BankConfig) {
+    let Ok(spec) = std::env::var("CANEKF_TUNE") else {
+        return;
+    };
+    for kv in spec.split(',').filter(|s| !s.is_empty()) {
+        let (k, v) = kv.split_once('=').expect("name=value");
+        let v: f64 = v.parse().expect("a number");
+        match k {
+            "q_omega" => b.q_omega = v,
+            "q_v" => b.q_v = v,
+            "qvf_dry" => b.q_v_braking[0] = v,
+            "qvf_wet" => b.q_v_braking[1] = v,
+            "qvf_cob" => b.q_v_braking[2] = v,
+            "qvf_snow" => b.q_v_braking[3] = v,
+            "q_torque" => b.q_torque = v,
+            "torque_alpha" => b.torque_alpha = v,
+            "tb_hold_factor" => b.tb_hold_factor = v,
+            "q_s_stop" => b.q_s_stop = v,
+            "q_m_stop" => b.q_m_stop = v,
+            "s_sd" => b.s_sd = v,
+            "v0_sd" => b.v0_sd = v,
+            "bias_sd" => b.bias_sd = v,
+            "q_bias" => b.q_bias = v,
+            "eig_floor" => b.core.eig_floor = v,
+            "p_floor" => b.p_floor = v,
+            "quiet_weight" => b.quiet_weight = v,
+            "stiff_factor" => b.core.stiff_factor = v,
+            "max_substep" => b.core.max_substep = v,
+            _ => panic!("unknown parameter {k}"),
+        }
+    }
+}
