@@ -34,6 +34,12 @@ fn main() {
         .collect();
     let vehicle = Vehicle::default();
     let mut rng = Rng::new(1);
+    // SKIP=n: start where `canekf validate` (seed 1) starts its (n/runs + 1)-th surface.
+    for _ in 0..std::env::var("SKIP").map_or(0, |s| s.parse::<usize>().expect("a count")) {
+        rng.uniform();
+        rng.uniform();
+        rng.next_u64();
+    }
     let results: Vec<_> = (0..runs)
         .map(|_| {
             let mut spec = RunSpec::new(surface, 0);
@@ -67,7 +73,7 @@ fn main() {
         above += (mean > hi) as usize;
     }
     println!(
-        "{surface}: {runs} runs, NEES pass {:.2} (band [{lo:.2}, {hi:.2}]; below {:.2}, above {:.2}, mean {:.2}; mass RMSE % {:.2} {:.2} {:.2})",
+        "{surface}: {runs} runs, NEES pass {:.2} (band [{lo:.2}, {hi:.2}]; below {:.2}, above {:.2}, mean {:.2}; mass RMSE % {:.2} {:.2} {:.2}; v {:.3}, λ {:.4}, μ {:.4}; class {:.2}/{:.2})",
         m.nees_pass,
         below as f64 / total as f64,
         above as f64 / total as f64,
@@ -75,6 +81,11 @@ fn main() {
         m.mass_rmse_pct[0],
         m.mass_rmse_pct[1],
         m.mass_rmse_pct[2],
+        m.v_rmse,
+        m.slip_rmse,
+        m.mu_rmse,
+        m.class_ok_05,
+        m.class_ok_end,
     );
     println!("   t-onset      ω      v      μ      m |  NEES");
     if let Ok(k) = std::env::var("TRACE") {
@@ -93,16 +104,58 @@ fn main() {
         });
         let r = &results[idx[k]];
         println!("guess {:.3}, scale {:.3}", r.spec.mass_guess / r.spec.mass_true, r.spec.friction_scale);
-        println!("t ω ω̂ v v̂ λ λ̂ m̂ σm p_class nees parts");
-        for row in r.rows.iter().filter(|w| w.est.t >= onset - 0.02 && w.est.t <= onset + 0.6) {
+        println!("t ω ω̂ v v̂ λ λ̂ m̂ σm p_class nees parts ΔT σT");
+        for row in r.rows.iter().filter(|w| w.est.t >= onset + std::env::var("TRACE_FROM").map_or(-0.02, |s| s.parse().expect("s")) && w.est.t <= onset + std::env::var("TRACE_TO").map_or(0.6, |s| s.parse().expect("s"))) {
             let e = &row.est;
             let p = e.p_surface;
             println!(
-                "{:.2} {:.2} {:.2} {:.3} {:.3} {:.4} {:.4} {:.1} {:.1} [{:.2} {:.2} {:.2} {:.2}] {:.1} {:?}",
+                "{:.2} {:.2} {:.2} {:.3} {:.3} {:.4} {:.4} {:.1} {:.1} [{:.2} {:.2} {:.2} {:.2}] {:.1} {:?} {:.2} {:.2}",
                 e.t - onset, row.truth.omega, e.omega, row.truth.v, e.v, row.truth.slip, e.slip, e.mass, e.mass_sd,
                 p[0], p[1], p[2], p[3], row.nees.unwrap_or(f64::NAN),
-                row.nees_parts.map(|a| a.map(|x| (x * 10.0).round() / 10.0))
+                row.nees_parts.map(|a| a.map(|x| (x * 10.0).round() / 10.0)),
+                row.torque.map_or(f64::NAN, |t| t.0),
+                row.torque.map_or(f64::NAN, |t| t.1),
             );
+        }
+        return;
+    }
+    if std::env::var("PER_RUN").is_ok() {
+        // Each run's time-averaged NEES after 0.2 s and its largest slip error after 0.5 s.
+        let mut per: Vec<(f64, f64, f64, f64, bool)> = results
+            .iter()
+            .map(|r| {
+                let rows: Vec<_> = r.rows.iter().filter(|w| w.est.t >= onset + 0.2).collect();
+                let nees = rows.iter().map(|w| w.nees.unwrap_or(0.0)).sum::<f64>() / rows.len() as f64;
+                let dl = rows
+                    .iter()
+                    .filter(|w| w.est.t >= onset + 0.5 && w.truth.v > 3.0)
+                    .map(|w| (w.est.slip - w.truth.slip).abs())
+                    .fold(0.0, f64::max);
+                let unhealthy = rows.iter().any(|w| !w.est.healthy);
+                (nees, dl, r.spec.mass_guess / r.spec.mass_true, r.spec.friction_scale, unhealthy)
+            })
+            .collect();
+        per.sort_by(|a, b| b.0.total_cmp(&a.0));
+        for r in results.iter().take(8) {
+            let (lo, hi) = chi2_mean_band(r.rows.len(), 1.0, 1.959964);
+            println!(
+                "NIS mean {:.3} band [{lo:.3}, {hi:.3}], largest per-sample NIS after onset {:?}",
+                r.summary.nis_mean,
+                {
+                    let mut v: Vec<(f64, f64)> = r
+                        .rows
+                        .iter()
+                        .filter(|w| w.est.t >= onset)
+                        .map(|w| ((w.est.nis * 10.0).round() / 10.0, ((w.est.t - onset) * 100.0).round() / 100.0))
+                        .collect();
+                    v.sort_by(|a, b| b.0.total_cmp(&a.0));
+                    v.truncate(6);
+                    v
+                }
+            );
+        }
+        for (n, dl, g, sc, u) in per.iter().take(12) {
+            println!("mean NEES {n:8.2}  max|Δλ| {dl:.4}  guess {g:.3}  scale {sc:.3}  ever unhealthy {u}");
         }
         return;
     }
@@ -113,6 +166,12 @@ fn main() {
         let Some(i) = (0..n_min).find(|&i| results[0].rows[i].est.t >= onset + dt - 1e-9) else {
             continue;
         };
+        let tn: f64 = results
+            .iter()
+            .map(|r| r.rows[i].torque.map_or(f64::NAN, |(e, sd)| (e / sd).powi(2)))
+            .sum::<f64>()
+            / runs as f64;
+        let nis: f64 = results.iter().map(|r| r.rows[i].est.nis).sum::<f64>() / runs as f64;
         let mut parts = [0.0; 4];
         let mut nees = 0.0;
         for r in &results {
@@ -129,7 +188,7 @@ fn main() {
         all.sort_by(|a, b| a.0.total_cmp(&b.0));
         let (mx, g) = all[all.len() - 1];
         println!(
-            "{dt:>10.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} | {nees:>5.2}  median {:.2}, max {mx:.1} (guess {g:.2})",
+            "{dt:>10.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} | {nees:>5.2}  median {:.2}, max {mx:.1} (guess {g:.2}); torque e²/σ² {tn:.2}; NIS {nis:.2}",
             parts[0],
             parts[1],
             parts[2],
@@ -150,13 +209,15 @@ fn tune(b: &mut BankConfig) {
         match k {
             "q_omega" => b.q_omega = v,
             "q_v" => b.q_v = v,
+            "beyond_peak_factor" => b.beyond_peak_factor = v,
             "qvf_dry" => b.q_v_braking[0] = v,
             "qvf_wet" => b.q_v_braking[1] = v,
             "qvf_cob" => b.q_v_braking[2] = v,
             "qvf_snow" => b.q_v_braking[3] = v,
             "q_torque" => b.q_torque = v,
             "torque_alpha" => b.torque_alpha = v,
-            "tb_hold_factor" => b.tb_hold_factor = v,
+            "q_torque_rate" => b.q_torque_rate = v,
+            "torque_rate_sd" => b.torque_rate_sd = v,
             "q_s_stop" => b.q_s_stop = v,
             "q_m_stop" => b.q_m_stop = v,
             "s_sd" => b.s_sd = v,

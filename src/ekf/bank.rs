@@ -26,8 +26,10 @@ const K_: usize = 3;
 const M: usize = 3;
 const B: usize = 4;
 const T: usize = 5;
+/// Index of the brake-torque rate Ṫ_b (N·m/s).
+const R_: usize = 6;
 /// State dimension.
-pub const N: usize = 6;
+pub const N: usize = 7;
 /// Number of road classes.
 const K: usize = 4;
 
@@ -38,9 +40,8 @@ pub struct BankConfig {
     pub omega_sd: f64,
     pub vref_sd: f64,
     pub ax_sd: f64,
-    /// Brake-torque noise σ_T and zero-order-hold error factor (see the paper filter).
+    /// Brake-torque noise σ_T.
     pub tb_sd: f64,
-    pub tb_hold_factor: f64,
     /// Relative standard deviation of the brake-torque calibration (k_b of the vehicle file).
     /// The mass is collinear with the brake gain for any sensor set (m̂ ≈ m·k_file/k_true), so
     /// this is added to the reported mass σ as a consider term: σ_m² += (m̂·σ_k)². 0 = the
@@ -65,9 +66,13 @@ pub struct BankConfig {
     pub q_m_drive: f64,
     /// Accelerometer-bias random walk.
     pub q_bias: f64,
-    /// Brake-torque random walk ((N·m)²/s); torque jumps beyond 3·√2·σ_T between samples
-    /// are followed by inflating its variance (see docs/ESTIMATOR.md).
+    /// Brake-torque random walk ((N·m)²/s) on top of its rate.
     pub q_torque: f64,
+    /// Floor of the torque-rate random walk ((N·m/s)²/s, white torque jerk); above it the
+    /// density follows the torque samples' second differences (covariance matching).
+    pub q_torque_rate: f64,
+    /// Prior σ of the torque rate (N·m/s).
+    pub torque_rate_sd: f64,
     /// Smoothing factor of the running mean of squared torque differences that adapts the
     /// torque random walk (q_T = max(q_torque, (mean Δz² − 2σ_T²)/Δt)).
     pub torque_alpha: f64,
@@ -130,7 +135,15 @@ impl BankConfig {
         } else {
             (self.q_s_drive, self.q_m_drive)
         };
-        [self.q_omega, self.q_v, qs, qm, self.q_bias, self.q_torque]
+        [
+            self.q_omega,
+            self.q_v,
+            qs,
+            qm,
+            self.q_bias,
+            self.q_torque,
+            self.q_torque_rate,
+        ]
     }
 }
 
@@ -141,18 +154,19 @@ impl Default for BankConfig {
             vref_sd: 0.1,
             ax_sd: 0.05,
             tb_sd: 5.0,
-            tb_hold_factor: 0.5,
             brake_gain_sd: 0.02,
             q_omega: 1e-3,
             q_v: 1e-5,
-            q_v_braking: [0.1, 0.1, 0.1, 1.0],
+            q_v_braking: [0.1, 0.1, 0.5, 8.0],
             drive_nis: 9.0,
-            q_s_stop: 1e-4_f64.powi(2),
+            q_s_stop: 1e-7,
             q_s_drive: 0.05_f64.powi(2),
             q_m_stop: 1e-6,
             q_m_drive: 1.0,
             q_bias: 1e-4_f64.powi(2),
             q_torque: 1.0,
+            q_torque_rate: 1.0,
+            torque_rate_sd: 500.0,
             torque_alpha: 0.05,
             s_sd: 0.1,
             bias_sd: 0.3,
@@ -163,7 +177,7 @@ impl Default for BankConfig {
             lock_slip: 0.9,
             v_standstill: 0.3,
             max_gap_s: 0.5,
-            p_floor: 1e-6,
+            p_floor: 1e-12,
             pooled_likelihood: true,
             quiet_weight: 0.1,
             excitation_q: 100.0,
@@ -239,7 +253,7 @@ impl BankModel {
         let (lam, lw, lv) = self.slip(x);
         let mu0 = self.curve.mu(lam);
         let d = x[S] * self.curve.dmu(lam);
-        (x[S] * mu0, row([d * lw, d * lv, mu0, 0.0, 0.0, 0.0]))
+        (x[S] * mu0, row([d * lw, d * lv, mu0, 0.0, 0.0, 0.0, 0.0]))
     }
 }
 
@@ -256,7 +270,7 @@ impl Model<N> for BankModel {
             (self.r * G * x[K_] * mu0 - tb) / self.j
         };
         let vdot = if x[V] <= 0.0 { 0.0 } else { -G * x[S] * mu0 };
-        Vector::<N>::from([wdot, vdot, 0.0, 0.0, 0.0, 0.0])
+        Vector::<N>::from([wdot, vdot, 0.0, 0.0, 0.0, x[R_], 0.0])
     }
 
     fn jacobian(&self, x: &Vector<N>, _: &()) -> Matrix<N> {
@@ -279,6 +293,7 @@ impl Model<N> for BankModel {
                 a[(V, c)] = -G * dmu[c];
             }
         }
+        a[(T, R_)] = 1.0;
         a
     }
 
@@ -327,7 +342,7 @@ impl Model<N> for BankModel {
     }
 
     fn scales(&self) -> Vector<N> {
-        Vector::<N>::from([1.0, 1.0, 0.01, self.m_scale, 0.01, 10.0])
+        Vector::<N>::from([1.0, 1.0, 0.01, self.m_scale, 0.01, 10.0, 100.0])
     }
 }
 
@@ -367,6 +382,11 @@ pub struct BankFilter {
     t_tb: f64,
     dz2: f64,
     q_torque: f64,
+    /// The torque sample before the last one, the running mean of squared second
+    /// differences, and the adapted torque-rate density.
+    tb_prev: f64,
+    d2z2: f64,
+    q_rate: f64,
     excited_until: f64,
     beyond_since: Option<f64>,
     stale: bool,
@@ -426,6 +446,9 @@ impl BankFilter {
             t_tb: f64::NAN,
             dz2: 2.0 * cfg.tb_sd.powi(2),
             q_torque: cfg.q_torque,
+            tb_prev: f64::NAN,
+            d2z2: 6.0 * cfg.tb_sd.powi(2),
+            q_rate: cfg.q_torque_rate,
             excited_until: f64::NEG_INFINITY,
             beyond_since: None,
             stale: false,
@@ -561,7 +584,7 @@ impl BankFilter {
                     cfg.bias_sd.powi(2),
                 )
             };
-            let x = Vector::<N>::from([w, self.r * w, s, mass, b, self.tb]);
+            let x = Vector::<N>::from([w, self.r * w, s, mass, b, self.tb, 0.0]);
             let p = Matrix::<N>::from_diagonal(&Vector::<N>::from([
                 cfg.omega_sd.powi(2),
                 cfg.v0_sd.powi(2),
@@ -569,6 +592,7 @@ impl BankFilter {
                 pm,
                 pb,
                 cfg.tb_sd.powi(2),
+                cfg.torque_rate_sd.powi(2),
             ]));
             let (x, p) = from_physical(&x, &p);
             let (rej, upd) = (m.ekf.rejected, m.ekf.updates);
@@ -607,6 +631,39 @@ impl BankFilter {
             let mut p = t * e.p * t.transpose();
             p[(V, V)] += q_v.max(1e-8);
             e.p = floor_eigen(&p, &mb.model.scales(), self.cfg.core.eig_floor);
+        }
+    }
+
+    /// Move each class whose slip estimate lies beyond `beyond_peak_factor` × its curve's
+    /// peak to the slip λ_l < peak with μ(λ_l) = μ(λ̂) (same force, stable branch): v = ωr/(1 −
+    /// λ_l), and the speed variance grows by the square of the move.
+    fn flip_to_stable_branch(&mut self) {
+        let cfg = self.cfg;
+        let r = self.r;
+        self.break_all();
+        for mb in self.members.iter_mut() {
+            let curve = mb.model.curve;
+            let peak = curve.peak_slip();
+            let x = &mut mb.ekf.x;
+            let (lam, _, _) = mb.model.slip(x);
+            if !(lam > cfg.beyond_peak_factor * peak && lam < cfg.lock_slip) || x[W] <= 0.0 {
+                continue;
+            }
+            let target = curve.mu(lam);
+            // μ rises monotonically on [0, peak]: bisect for μ(λ_l) = target.
+            let (mut lo, mut hi) = (0.0, peak);
+            for _ in 0..60 {
+                let mid = 0.5 * (lo + hi);
+                if curve.mu(mid) < target {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let v_new = x[W] * r / (1.0 - 0.5 * (lo + hi));
+            let dv = v_new - x[V];
+            x[V] = v_new;
+            mb.ekf.p[(V, V)] += dv * dv;
         }
     }
 
@@ -660,7 +717,7 @@ impl BankFilter {
         let off = (1.0 - stay) / (K as f64 - 1.0);
         let pi = |i: usize, j: usize| if i == j { stay } else { off };
         // Mixed in physical coordinates (the mass is shared, κ = m·s is not).
-        let shared = [W, V, M, B, T];
+        let shared = [W, V, M, B, T, R_];
         let old: Vec<(Vector<N>, Matrix<N>)> = self
             .members
             .iter()
@@ -732,21 +789,12 @@ impl BankFilter {
             self.mix(dt);
         }
         let braking = self.braking();
-        // While the torque moves, the ramp continues between samples: torque uncertainty
-        // grows by a fraction of the last jump in excess of the noise.
-        let ramp = (cfg.tb_hold_factor * self.tb_jump).powi(2);
-        if ramp > 0.0 {
-            self.break_all();
-        }
         for (k, m) in self.members.iter_mut().enumerate() {
             m.model.q = cfg.q(braking);
             if braking {
                 m.model.q[V] *= cfg.q_v_braking[k];
             }
-            m.model.q[T] = self.q_torque;
-            if ramp > 0.0 {
-                m.ekf.p[(T, T)] += ramp;
-            }
+            m.model.q[R_] = self.q_rate;
             m.ekf.predict(&m.model, &(), dt);
         }
     }
@@ -935,6 +983,13 @@ impl BankFilter {
             .beyond_since
             .is_some_and(|t0| t - t0 > cfg.beyond_peak_s);
         let healthy = self.monitor.consistent() && !implausible;
+        if implausible {
+            // The force there equals the force at a slip on the stable side of the peak
+            // (μ(λ_l) = μ(λ̂)), which the measurements cannot tell apart: move every class
+            // that sits beyond its peak to that branch, with the speed change as variance.
+            self.flip_to_stable_branch();
+            self.beyond_since = None;
+        }
         if !healthy {
             self.unhealthy += 1;
         }
@@ -989,7 +1044,7 @@ impl BankFilter {
             let mass = x[K_] / x[S];
             let (lam, lw, lv) = m.model.slip(x);
             let (mu, dmu) = m.model.mu(x);
-            let gl = row([lw, lv, 0.0, 0.0, 0.0, 0.0]);
+            let gl = row([lw, lv, 0.0, 0.0, 0.0, 0.0, 0.0]);
             let var_l = (gl * pm * gl.transpose())[(0, 0)];
             let var_mu = (dmu * pm * dmu.transpose())[(0, 0)];
             let vals = [x[W], x[V], lam, mu, mass];
@@ -1240,7 +1295,17 @@ impl Estimator for BankFilter {
                     let margin = 1.0 + 3.0 * (2.0 * a / (2.0 - a)).sqrt();
                     self.q_torque =
                         ((self.dz2 - margin * 2.0 * cfg.tb_sd.powi(2)) / dt_t).max(cfg.q_torque);
+                    // The same for the rate: with white jerk of density q_r the second
+                    // difference has var(Δ²z) = (2/3) q_r Δt³ + 6σ_T².
+                    if self.tb_prev.is_finite() {
+                        let d2 = tb - 2.0 * self.tb + self.tb_prev;
+                        self.d2z2 += a * (d2 * d2 - self.d2z2);
+                        self.q_rate = ((self.d2z2 - margin * 6.0 * cfg.tb_sd.powi(2))
+                            / (2.0 / 3.0 * dt_t.powi(3)))
+                        .max(cfg.q_torque_rate);
+                    }
                 }
+                self.tb_prev = self.tb;
                 self.t_tb = m.t;
                 self.tb = tb;
                 if self.tb_jump > 0.0 || self.q_torque > cfg.q_torque + cfg.excitation_q {
@@ -1248,9 +1313,16 @@ impl Estimator for BankFilter {
                 }
                 if self.initialised && !self.stale {
                     if self.tb_jump > 0.0 {
+                        // The torque and its rate may have changed by as much.
+                        let rate_var = if dt_t > 0.0 && dt_t.is_finite() {
+                            (self.tb_jump / dt_t).powi(2)
+                        } else {
+                            0.0
+                        };
                         self.break_all();
                         for mb in self.members.iter_mut() {
                             mb.ekf.p[(T, T)] += self.tb_jump.powi(2);
+                            mb.ekf.p[(R_, R_)] += rate_var;
                         }
                     }
                     self.update_all(MeasKind::BrakeTorque, m.value, cfg.tb_sd.powi(2));

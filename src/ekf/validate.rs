@@ -90,6 +90,8 @@ pub struct Row {
     /// The normalised errors e_i²/P_ii of ω, v, μ, m (each 1 on average
     /// for a consistent filter; what `examples/nees_components.rs` prints).
     pub nees_parts: Option<[f64; 4]>,
+    /// The most probable class's brake-torque error T̂_b − T_b and its σ (N·m; bank only).
+    pub torque: Option<(f64, f64)>,
 }
 
 /// A finished run.
@@ -106,7 +108,8 @@ fn noise(sensors: &[SensorSpec], kind: SensorKind) -> Option<f64> {
 }
 
 /// The bank's reported [ω, v, μ, m] and covariance ([`BankFilter::reported`]).
-type MemberState = (nalgebra::Vector4<f64>, nalgebra::Matrix4<f64>);
+/// With the most probable class's brake-torque estimate and σ.
+type MemberState = (nalgebra::Vector4<f64>, nalgebra::Matrix4<f64>, (f64, f64));
 
 /// Simulate one run and filter it.
 pub fn run_one(spec: &RunSpec, vehicle: &Vehicle) -> Result<RunResult> {
@@ -176,7 +179,13 @@ pub fn run_one(spec: &RunSpec, vehicle: &Vehicle) -> Result<RunResult> {
         } else if let Some(f) = bank.as_mut()
             && let Some(e) = f.step(&m)
         {
-            ests.push((e, Some(f.reported())));
+            let (x, p) = f.reported();
+            let k = Surface::ALL
+                .iter()
+                .position(|s| *s == e.surface)
+                .unwrap_or(0);
+            let (_, xm, pm) = f.states()[k];
+            ests.push((e, Some((x, p, (xm[5], pm[(5, 5)].sqrt())))));
         }
     };
     sim::run(&cfg, &truth_vehicle, &mut on_sample, &mut |t| {
@@ -191,7 +200,8 @@ pub fn run_one(spec: &RunSpec, vehicle: &Vehicle) -> Result<RunResult> {
         .into_iter()
         .zip(truth)
         .map(|((est, st), truth)| {
-            let err = st.map(|(x, p)| {
+            let torque = st.map(|(_, _, (tb, sd))| (tb - truth.brake_torque, sd));
+            let err = st.map(|(x, p, _)| {
                 let t = nalgebra::Vector4::new(truth.omega, truth.v, truth.mu, spec.mass_true);
                 (x - t, p)
             });
@@ -202,6 +212,7 @@ pub fn run_one(spec: &RunSpec, vehicle: &Vehicle) -> Result<RunResult> {
                 truth,
                 nees,
                 nees_parts,
+                torque,
             }
         })
         .collect();
