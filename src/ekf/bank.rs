@@ -389,6 +389,9 @@ pub struct BankFilter {
     q_rate: f64,
     excited_until: f64,
     beyond_since: Option<f64>,
+    /// The estimate was moved to the stable branch in this stop ([`Self::flip_to_stable_branch`]):
+    /// reported as not converged until the stop ends.
+    flipped: bool,
     stale: bool,
     smoothing: bool,
     marks: Vec<([usize; K], Estimate)>,
@@ -451,6 +454,7 @@ impl BankFilter {
             q_rate: cfg.q_torque_rate,
             excited_until: f64::NEG_INFINITY,
             beyond_since: None,
+            flipped: false,
             stale: false,
             smoothing: false,
             marks: Vec::new(),
@@ -636,10 +640,14 @@ impl BankFilter {
 
     /// Move each class whose slip estimate lies beyond `beyond_peak_factor` × its curve's
     /// peak to the slip λ_l < peak with μ(λ_l) = μ(λ̂) (same force, stable branch): v = ωr/(1 −
-    /// λ_l), and the speed variance grows by the square of the move.
+    /// λ_l), and the speed variance grows by the square of the move. The mass was learnt
+    /// along the wrong speed trajectory: a speed error δv built up over the time t since the
+    /// stop began means a deceleration error δv/t, i.e. a relative mass error δv/(a t), whose
+    /// square is added to the mass variance.
     fn flip_to_stable_branch(&mut self) {
         let cfg = self.cfg;
         let r = self.r;
+        let since = self.event.as_ref().map_or(1.0, |ev| (self.t - ev.start).max(0.5));
         self.break_all();
         for mb in self.members.iter_mut() {
             let curve = mb.model.curve;
@@ -660,10 +668,14 @@ impl BankFilter {
                     hi = mid;
                 }
             }
-            let v_new = x[W] * r / (1.0 - 0.5 * (lo + hi));
+            let lam_l = 0.5 * (lo + hi);
+            let v_new = x[W] * r / (1.0 - lam_l);
             let dv = v_new - x[V];
             x[V] = v_new;
+            let decel = (G * x[S] * curve.mu(lam_l)).max(0.1);
+            let dk = x[K_] * dv.abs() / (decel * since);
             mb.ekf.p[(V, V)] += dv * dv;
+            mb.ekf.p[(K_, K_)] += dk * dk;
         }
     }
 
@@ -982,14 +994,15 @@ impl BankFilter {
         let implausible = self
             .beyond_since
             .is_some_and(|t0| t - t0 > cfg.beyond_peak_s);
-        let healthy = self.monitor.consistent() && !implausible;
         if implausible {
             // The force there equals the force at a slip on the stable side of the peak
             // (μ(λ_l) = μ(λ̂)), which the measurements cannot tell apart: move every class
             // that sits beyond its peak to that branch, with the speed change as variance.
             self.flip_to_stable_branch();
             self.beyond_since = None;
+            self.flipped = true;
         }
+        let healthy = self.monitor.consistent() && !implausible && !self.flipped;
         if !healthy {
             self.unhealthy += 1;
         }
@@ -1229,6 +1242,7 @@ impl BankFilter {
             None if braking => {
                 // A new stop: the road may differ from the last one.
                 self.resync();
+                self.flipped = false;
                 self.event = Some(OpenEvent {
                     start: e.t,
                     v_start: e.v,
