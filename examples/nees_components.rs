@@ -103,15 +103,35 @@ fn main() {
                 .total_cmp(&results[*a].rows[i].nees.unwrap_or(0.0))
         });
         let r = &results[idx[k]];
-        println!("guess {:.3}, scale {:.3}", r.spec.mass_guess / r.spec.mass_true, r.spec.friction_scale);
+        println!(
+            "guess {:.3}, scale {:.3}",
+            r.spec.mass_guess / r.spec.mass_true,
+            r.spec.friction_scale
+        );
         println!("t ω ω̂ v v̂ λ λ̂ m̂ σm p_class nees parts ΔT σT");
-        for row in r.rows.iter().filter(|w| w.est.t >= onset + std::env::var("TRACE_FROM").map_or(-0.02, |s| s.parse().expect("s")) && w.est.t <= onset + std::env::var("TRACE_TO").map_or(0.6, |s| s.parse().expect("s"))) {
+        for row in r.rows.iter().filter(|w| {
+            w.est.t >= onset + std::env::var("TRACE_FROM").map_or(-0.02, |s| s.parse().expect("s"))
+                && w.est.t
+                    <= onset + std::env::var("TRACE_TO").map_or(0.6, |s| s.parse().expect("s"))
+        }) {
             let e = &row.est;
             let p = e.p_surface;
             println!(
                 "{:.2} {:.2} {:.2} {:.3} {:.3} {:.4} {:.4} {:.1} {:.1} [{:.2} {:.2} {:.2} {:.2}] {:.1} {:?} {:.2} {:.2}",
-                e.t - onset, row.truth.omega, e.omega, row.truth.v, e.v, row.truth.slip, e.slip, e.mass, e.mass_sd,
-                p[0], p[1], p[2], p[3], row.nees.unwrap_or(f64::NAN),
+                e.t - onset,
+                row.truth.omega,
+                e.omega,
+                row.truth.v,
+                e.v,
+                row.truth.slip,
+                e.slip,
+                e.mass,
+                e.mass_sd,
+                p[0],
+                p[1],
+                p[2],
+                p[3],
+                row.nees.unwrap_or(f64::NAN),
                 row.nees_parts.map(|a| a.map(|x| (x * 10.0).round() / 10.0)),
                 row.torque.map_or(f64::NAN, |t| t.0),
                 row.torque.map_or(f64::NAN, |t| t.1),
@@ -125,14 +145,21 @@ fn main() {
             .iter()
             .map(|r| {
                 let rows: Vec<_> = r.rows.iter().filter(|w| w.est.t >= onset + 0.2).collect();
-                let nees = rows.iter().map(|w| w.nees.unwrap_or(0.0)).sum::<f64>() / rows.len() as f64;
+                let nees =
+                    rows.iter().map(|w| w.nees.unwrap_or(0.0)).sum::<f64>() / rows.len() as f64;
                 let dl = rows
                     .iter()
                     .filter(|w| w.est.t >= onset + 0.5 && w.truth.v > 3.0)
                     .map(|w| (w.est.slip - w.truth.slip).abs())
                     .fold(0.0, f64::max);
                 let unhealthy = rows.iter().any(|w| !w.est.healthy);
-                (nees, dl, r.spec.mass_guess / r.spec.mass_true, r.spec.friction_scale, unhealthy)
+                (
+                    nees,
+                    dl,
+                    r.spec.mass_guess / r.spec.mass_true,
+                    r.spec.friction_scale,
+                    unhealthy,
+                )
             })
             .collect();
         per.sort_by(|a, b| b.0.total_cmp(&a.0));
@@ -146,7 +173,12 @@ fn main() {
                         .rows
                         .iter()
                         .filter(|w| w.est.t >= onset)
-                        .map(|w| ((w.est.nis * 10.0).round() / 10.0, ((w.est.t - onset) * 100.0).round() / 100.0))
+                        .map(|w| {
+                            (
+                                (w.est.nis * 10.0).round() / 10.0,
+                                ((w.est.t - onset) * 100.0).round() / 100.0,
+                            )
+                        })
                         .collect();
                     v.sort_by(|a, b| b.0.total_cmp(&a.0));
                     v.truncate(6);
@@ -155,7 +187,9 @@ fn main() {
             );
         }
         for (n, dl, g, sc, u) in per.iter().take(12) {
-            println!("mean NEES {n:8.2}  max|Δλ| {dl:.4}  guess {g:.3}  scale {sc:.3}  ever unhealthy {u}");
+            println!(
+                "mean NEES {n:8.2}  max|Δλ| {dl:.4}  guess {g:.3}  scale {sc:.3}  ever unhealthy {u}"
+            );
         }
         return;
     }
@@ -168,7 +202,11 @@ fn main() {
         };
         let tn: f64 = results
             .iter()
-            .map(|r| r.rows[i].torque.map_or(f64::NAN, |(e, sd)| (e / sd).powi(2)))
+            .map(|r| {
+                r.rows[i]
+                    .torque
+                    .map_or(f64::NAN, |(e, sd)| (e / sd).powi(2))
+            })
             .sum::<f64>()
             / runs as f64;
         let nis: f64 = results.iter().map(|r| r.rows[i].est.nis).sum::<f64>() / runs as f64;
@@ -176,14 +214,22 @@ fn main() {
         let mut nees = 0.0;
         for r in &results {
             let row = &r.rows[i];
-            for (p, x) in parts.iter_mut().zip(row.nees_parts.unwrap_or([f64::NAN; 4])) {
+            for (p, x) in parts
+                .iter_mut()
+                .zip(row.nees_parts.unwrap_or([f64::NAN; 4]))
+            {
                 *p += x / runs as f64;
             }
             nees += row.nees.unwrap_or(f64::NAN) / runs as f64;
         }
         let mut all: Vec<(f64, f64)> = results
             .iter()
-            .map(|r| (r.rows[i].nees.unwrap_or(f64::NAN), r.spec.mass_guess / r.spec.mass_true))
+            .map(|r| {
+                (
+                    r.rows[i].nees.unwrap_or(f64::NAN),
+                    r.spec.mass_guess / r.spec.mass_true,
+                )
+            })
             .collect();
         all.sort_by(|a, b| a.0.total_cmp(&b.0));
         let (mx, g) = all[all.len() - 1];

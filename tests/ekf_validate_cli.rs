@@ -53,6 +53,8 @@ fn synthetic(end: f64, err: &dyn Fn(f64) -> f64) -> RunResult {
                 est,
                 truth,
                 nees: None,
+                nees_parts: None,
+                torque: None,
             }
         })
         .collect();

@@ -6,15 +6,15 @@
 //! RMSE / 95th percentile at 0.5, 1 and 2 s after brake onset and at the end, the time for
 //! the mass error to enter and stay within ±2 %, classification accuracy, μ/v/λ RMSE and the NEES/NIS pass fractions.
 
+use crate::commands::simulate::{parse_kind_value, sensor_specs};
 use crate::ekf::bank::BankConfig;
 use crate::ekf::paper::PaperConfig;
 use crate::ekf::validate::{
-    FRICTION_SCALE_RANGE, FilterChoice, MASS_GUESS_SPREAD, MASS_TIMES, Metrics, RunSpec, SETTLE_BAND_PCT, evaluate, run_one,
+    FilterChoice, MASS_TIMES, Metrics, SETTLE_BAND_PCT, draw_run, evaluate, run_one,
 };
 use crate::error::{Error, Result};
-use crate::sim::rng::Rng;
-use crate::commands::simulate::{parse_kind_value, sensor_specs};
 use crate::sim::SensorKind;
+use crate::sim::rng::Rng;
 use crate::surface::Surface;
 use crate::vehicle::Vehicle;
 use std::path::PathBuf;
@@ -130,24 +130,11 @@ pub fn run(a: &Args) -> Result<()> {
         );
     }
     let mut rng = Rng::new(a.seed);
-    let (lo, hi) = FRICTION_SCALE_RANGE;
     let mut rows = Vec::new();
     for &surface in &surfaces {
         let mut results = Vec::with_capacity(a.runs as usize);
         for _ in 0..a.runs {
-            let spec = RunSpec {
-                surface,
-                friction_scale: lo + (hi - lo) * rng.uniform(),
-                mass_true: vehicle.mass_kg,
-                mass_guess: vehicle.mass_kg
-                    * (1.0 + MASS_GUESS_SPREAD * (2.0 * rng.uniform() - 1.0)),
-                mass_prior_sd: RunSpec::protocol_mass_sd(vehicle.mass_kg),
-                scale_prior_sd: RunSpec::protocol_scale_sd(),
-                seed: rng.next_u64(),
-                sensors: sensors.clone(),
-                gain_factor,
-                filter,
-            };
+            let spec = draw_run(&mut rng, surface, &vehicle, &sensors, gain_factor, filter);
             results.push(run_one(&spec, &vehicle)?);
             pb.inc(1);
         }
@@ -191,7 +178,7 @@ fn print_table(a: &Args, rows: &[Row]) {
         }
     );
     println!(
-        "{:<12} {:>22} {:>22} {:>22} {:>22} {:>18} {:>6} {:>6} {:>6} {:>6} {:>7} {:>5} {:>5} {:>6}",
+        "{:<12} {:>22} {:>22} {:>22} {:>22} {:>18} {:>6} {:>6} {:>6} {:>6} {:>7} {:>11} {:>5} {:>6}",
         "surface",
         format!("mass@{}s RMSE/p95 %", MASS_TIMES[0]),
         format!("mass@{}s", MASS_TIMES[1]),
@@ -203,7 +190,7 @@ fn print_table(a: &Args, rows: &[Row]) {
         "μ RMSE",
         "v RMSE",
         "λ RMSE",
-        "NEES",
+        "NEES pass/x̄",
         "NIS",
         "silent"
     );
@@ -218,7 +205,7 @@ fn print_table(a: &Args, rows: &[Row]) {
             m.settle_never
         );
         println!(
-            "{:<12} {:>22} {:>22} {:>22} {:>22} {:>18} {:>6.3} {:>6.3} {:>6.4} {:>6.3} {:>7.4} {:>5.2} {:>5.2} {:>3}/{:<2}",
+            "{:<12} {:>22} {:>22} {:>22} {:>22} {:>18} {:>6.3} {:>6.3} {:>6.4} {:>6.3} {:>7.4} {:>11} {:>5.2} {:>3}/{:<2}",
             r.surface.name(),
             mass(0),
             mass(1),
@@ -230,7 +217,7 @@ fn print_table(a: &Args, rows: &[Row]) {
             m.mu_rmse,
             m.v_rmse,
             m.slip_rmse,
-            m.nees_pass,
+            format!("{:.2} / {:.2}", m.nees_pass, m.nees_mean),
             m.nis_pass,
             m.silent_failures,
             m.over_3sigma,
@@ -240,7 +227,8 @@ fn print_table(a: &Args, rows: &[Row]) {
         "±{SETTLE_BAND_PCT}%: time after onset until the mass error enters the band and stays \
          there (median / 95th percentile over runs / runs that never settle); \
          cls: fraction of runs with the right road class; NEES: fraction of instants (after \
-         0.2 s) with the run-averaged NEES of [ω, v, s, m] in its 95% χ² band (bank only); \
+         0.2 s) with the run-averaged NEES (and its mean over them, 4 if consistent) of the reported [ω, v, μ, m] in its 95% χ² band \
+         (bank only; the filter's mass and friction priors are the draws' spread); \
          NIS: fraction of runs with their NIS mean in its 95% band; silent: runs with \
          |e_m| > 3σ at the end not flagged by the health column / all runs with |e_m| > 3σ."
     );

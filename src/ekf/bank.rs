@@ -1,13 +1,16 @@
 //! The multiple-model bank (`--filter bank`, the default): one EKF per road class, each with
-//! state x = [ω, v, s, m, b_a, T_b] — s a friction scale on that class's Burckhardt curve, b_a
-//! the accelerometer bias, T_b the brake torque (measured, smoothed by the filter) — run side by side on the same measurements. Class probabilities come
-//! from the innovation likelihoods (floored so that no model dies); with `imm` the models are
-//! mixed every step through a Markov switching matrix (roads that change within a stop).
+//! state x = [ω, v, s, m, b_a, T_b, Ṫ_b] — s a friction scale on that class's Burckhardt
+//! curve, b_a the accelerometer bias, T_b the brake torque and Ṫ_b its rate (the measured
+//! torque, smoothed by the filter) — run side by side on the same measurements. Class
+//! probabilities come from the innovation likelihoods (floored so that no model dies); with
+//! `imm` the models are mixed every step through a Markov switching matrix (roads that change
+//! within a stop).
 //!
 //! Measurements (each a sequential scalar update; all optional except ω): wheel speed ω,
 //! vehicle speed v_ref, longitudinal specific force a_x = −g s μ(λ) + b_a, and the brake torque
-//! (the input, carried as a random-walk state so that its sensor noise is filtered rather than
-//! integrated into ω). See docs/ESTIMATOR.md.
+//! (the input, carried as an integrated random walk so that its sensor noise is filtered
+//! rather than integrated into ω and the torque path between samples is a ramp rather than a
+//! step). See docs/ESTIMATOR.md.
 
 use super::core::{CoreConfig, Ekf, Matrix, Model, NisMonitor, Row, Vector, floor_eigen, rts};
 use super::paper::sanitize;
@@ -21,7 +24,7 @@ const V: usize = 1;
 const S: usize = 2;
 /// Index of the force coefficient κ = m·s (the mass is κ/s; see [`BankModel`]).
 const K_: usize = 3;
-/// Index of the mass in the physical coordinates [ω, v, s, m, b_a, T_b] of
+/// Index of the mass in the physical coordinates [ω, v, s, m, b_a, T_b, Ṫ_b] of
 /// [`BankFilter::states`].
 const M: usize = 3;
 const B: usize = 4;
@@ -128,7 +131,7 @@ impl BankConfig {
         }
     }
 
-    /// Process-noise densities (ω, v, s, m, b_a, T_b) while braking or not.
+    /// Process-noise densities (ω, v, s, m, b_a, T_b, Ṫ_b) while braking or not.
     pub fn q(&self, braking: bool) -> [f64; N] {
         let (qs, qm) = if braking {
             (self.q_s_stop, self.q_m_stop)
@@ -195,7 +198,7 @@ impl Default for BankConfig {
     }
 }
 
-/// The quarter-car model of one road class. Internal state [ω, v, s, κ, b_a, T_b] with the
+/// The quarter-car model of one road class. Internal state [ω, v, s, κ, b_a, T_b, Ṫ_b] with the
 /// force coefficient κ = m·s in place of the mass: the wheel equation is linear in κ and the
 /// vehicle equation linear in s, which straightens the m–s ridge (m·s is what the wheel
 /// "weighs"; s alone is what the deceleration measures). The mass is reported as κ/s.
@@ -205,7 +208,7 @@ pub struct BankModel {
     pub j: f64,
     pub curve: Burckhardt,
     pub v_eps: f64,
-    /// Process noise (ω, v, s, m, b_a, T_b) in force for the current interval.
+    /// Process noise (ω, v, s, m, b_a, T_b, Ṫ_b) in force for the current interval.
     pub q: [f64; N],
     pub m_scale: f64,
 }
@@ -214,7 +217,7 @@ fn row(v: [f64; N]) -> Row<N> {
     Row::<N>::from_row_slice(&v)
 }
 
-/// Internal [ω, v, s, κ, b_a, T_b] → physical [ω, v, s, m, b_a, T_b], covariance by the
+/// Internal [ω, v, s, κ, b_a, T_b, Ṫ_b] → physical [ω, v, s, m, b_a, T_b, Ṫ_b], covariance by the
 /// Jacobian (m = κ/s).
 pub fn to_physical(x: &Vector<N>, p: &Matrix<N>) -> (Vector<N>, Matrix<N>) {
     let (s, k) = (x[S], x[K_]);
@@ -494,7 +497,7 @@ impl BankFilter {
     }
 
     /// The state and covariance of each class's filter in physical coordinates
-    /// [ω, v, s, m, b_a, T_b] (m = κ/s, covariance by the Jacobian).
+    /// [ω, v, s, m, b_a, T_b, Ṫ_b] (m = κ/s, covariance by the Jacobian).
     pub fn states(&self) -> Vec<(Surface, Vector<N>, Matrix<N>)> {
         Surface::ALL
             .iter()
@@ -647,7 +650,10 @@ impl BankFilter {
     fn flip_to_stable_branch(&mut self) {
         let cfg = self.cfg;
         let r = self.r;
-        let since = self.event.as_ref().map_or(1.0, |ev| (self.t - ev.start).max(0.5));
+        let since = self
+            .event
+            .as_ref()
+            .map_or(1.0, |ev| (self.t - ev.start).max(0.5));
         self.break_all();
         for mb in self.members.iter_mut() {
             let curve = mb.model.curve;

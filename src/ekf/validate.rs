@@ -6,6 +6,7 @@ use super::core::chi2_mean_band;
 use super::paper::{PaperConfig, PaperFilter};
 use super::{Estimate, Estimator, MeasKind, Measurement, Summary};
 use crate::error::Result;
+use crate::sim::rng::Rng;
 use crate::sim::{self, Sample, SensorKind, SensorSpec, SimConfig, TruthRow};
 use crate::surface::Surface;
 use crate::vehicle::Vehicle;
@@ -77,6 +78,33 @@ impl RunSpec {
             gain_factor: 1.0,
             filter: FilterChoice::Bank(BankConfig::tier_a()),
         }
+    }
+}
+
+/// The next run of the `canekf validate` protocol on `surface`: friction scale uniform on
+/// [`FRICTION_SCALE_RANGE`], initial mass guess uniform within ±[`MASS_GUESS_SPREAD`] of the
+/// vehicle file's mass (the truth), the filter's priors matched to those spreads, and a
+/// fresh noise seed, all drawn from `rng` in that order.
+pub fn draw_run(
+    rng: &mut Rng,
+    surface: Surface,
+    vehicle: &Vehicle,
+    sensors: &[SensorSpec],
+    gain_factor: f64,
+    filter: FilterChoice,
+) -> RunSpec {
+    let (lo, hi) = FRICTION_SCALE_RANGE;
+    RunSpec {
+        surface,
+        friction_scale: lo + (hi - lo) * rng.uniform(),
+        mass_true: vehicle.mass_kg,
+        mass_guess: vehicle.mass_kg * (1.0 + MASS_GUESS_SPREAD * (2.0 * rng.uniform() - 1.0)),
+        mass_prior_sd: RunSpec::protocol_mass_sd(vehicle.mass_kg),
+        scale_prior_sd: RunSpec::protocol_scale_sd(),
+        seed: rng.next_u64(),
+        sensors: sensors.to_vec(),
+        gain_factor,
+        filter,
     }
 }
 
@@ -241,6 +269,9 @@ pub struct Metrics {
     pub slip_rmse: f64,
     /// Fraction of instants (after 0.2 s) with the run-averaged NEES inside its 95% band.
     pub nees_pass: f64,
+    /// The run-averaged NEES averaged over those instants (4 for a consistent filter; below:
+    /// conservative, above: overconfident).
+    pub nees_mean: f64,
     /// Fraction of runs whose NIS mean lies inside its 95% band.
     pub nis_pass: f64,
     /// Runs with |e_m| > 3σ at the end that the health flag did not mark.
@@ -372,7 +403,7 @@ pub fn evaluate(results: &[RunResult]) -> Metrics {
     m.settle_never = settle.iter().filter(|t| t.is_none()).count();
     // NEES averaged over runs at each sample index, after 0.2 s from onset.
     let n_min = results.iter().map(|r| r.rows.len()).min().unwrap_or(0);
-    let (mut pass, mut total) = (0usize, 0usize);
+    let (mut pass, mut total, mut sum) = (0usize, 0usize, 0.0);
     let (lo, hi) = chi2_mean_band(results.len(), 4.0, 1.959964);
     for i in 0..n_min {
         if results[0].rows[i].est.t < results[0].onset + 0.2 {
@@ -384,14 +415,15 @@ pub fn evaluate(results: &[RunResult]) -> Metrics {
         }
         let mean = vals.iter().sum::<f64>() / vals.len() as f64;
         total += 1;
+        sum += mean;
         if (lo..=hi).contains(&mean) {
             pass += 1;
         }
     }
-    m.nees_pass = if total > 0 {
-        pass as f64 / total as f64
+    (m.nees_pass, m.nees_mean) = if total > 0 {
+        (pass as f64 / total as f64, sum / total as f64)
     } else {
-        f64::NAN
+        (f64::NAN, f64::NAN)
     };
     m
 }
