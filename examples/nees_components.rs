@@ -163,6 +163,25 @@ fn main() {
             })
             .collect();
         per.sort_by(|a, b| b.0.total_cmp(&a.0));
+        for r in &results {
+            let last = r.rows.last().expect("rows");
+            if last.est.surface != r.spec.surface {
+                let ev: Vec<String> = r
+                    .rows
+                    .iter()
+                    .filter(|w| w.est.t >= onset)
+                    .step_by(100)
+                    .map(|w| format!("{:.1}:{:?}", w.est.t - onset, w.est.p_surface.map(|p| (p * 100.0).round() / 100.0)))
+                    .collect();
+                println!(
+                    "misclassified at the end: {} (guess {:.3}, scale {:.3}) {:?}",
+                    last.est.surface,
+                    r.spec.mass_guess / r.spec.mass_true,
+                    r.spec.friction_scale,
+                    ev
+                );
+            }
+        }
         for r in results.iter().take(8) {
             let (lo, hi) = chi2_mean_band(r.rows.len(), 1.0, 1.959964);
             println!(
@@ -263,6 +282,7 @@ fn tune(b: &mut BankConfig) {
             "q_torque" => b.q_torque = v,
             "torque_alpha" => b.torque_alpha = v,
             "q_torque_rate" => b.q_torque_rate = v,
+            "torque_consider_when_quiet" => b.torque_consider_when_quiet = v != 0.0,
             "torque_rate_sd" => b.torque_rate_sd = v,
             "q_s_stop" => b.q_s_stop = v,
             "q_m_stop" => b.q_m_stop = v,
