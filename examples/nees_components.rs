@@ -292,6 +292,8 @@ fn tune(b: &mut BankConfig) {
             "q_bias" => b.q_bias = v,
             "eig_floor" => b.core.eig_floor = v,
             "p_floor" => b.p_floor = v,
+            "imm" => b.imm = v != 0.0,
+            "sojourn_s" => b.sojourn_s = v,
             "quiet_weight" => b.quiet_weight = v,
             "stiff_factor" => b.core.stiff_factor = v,
             "max_substep" => b.core.max_substep = v,

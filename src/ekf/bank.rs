@@ -811,7 +811,12 @@ impl BankFilter {
             return;
         }
         if cfg.imm {
-            self.mix(dt);
+            // Switching is counted in informative time, with the same weight as the class
+            // evidence: a road change cannot show in the data while nothing excites the
+            // classes' differences, and without evidence to hold it the Markov leak alone
+            // would spread the probability over the classes (snow right at the end of 18 %
+            // of the stops with the leak in real time).
+            self.mix(dt * self.evidence_weight());
         }
         let braking = self.braking();
         for (k, m) in self.members.iter_mut().enumerate() {
@@ -870,14 +875,7 @@ impl BankFilter {
             // Evidence weight: full while the brake torque moves (the classes differ in their
             // transient response), `quiet_weight` in steady braking, where the classes
             // explain the data equally well and only the noise models differ.
-            let w_ev = if !braking {
-                // Free rolling or driving: the braking model says nothing about the road.
-                0.0
-            } else if self.t <= self.excited_until {
-                1.0
-            } else {
-                cfg.quiet_weight
-            };
+            let w_ev = self.evidence_weight();
             let (mut s_pool, mut wsum) = (0.0, 0.0);
             for (o, p) in outs.iter().zip(probs) {
                 if let Some((_, s)) = o
@@ -908,6 +906,20 @@ impl BankFilter {
         }
         self.normalise();
         self.members[self.map].nis
+    }
+
+    /// Weight of the class evidence (and of the IMM's switching time): full while the brake
+    /// torque moves (the classes differ in their transient response), `quiet_weight` in
+    /// steady braking, where the classes explain the data equally well and only the noise
+    /// models differ, 0 while not braking (the braking model says nothing about the road).
+    fn evidence_weight(&self) -> f64 {
+        if !self.braking() {
+            0.0
+        } else if self.t <= self.excited_until {
+            1.0
+        } else {
+            self.cfg.quiet_weight
+        }
     }
 
     fn update_map(&mut self) {
