@@ -282,7 +282,6 @@ fn tune(b: &mut BankConfig) {
             "q_torque" => b.q_torque = v,
             "torque_alpha" => b.torque_alpha = v,
             "q_torque_rate" => b.q_torque_rate = v,
-            "torque_consider_when_quiet" => b.torque_consider_when_quiet = v != 0.0,
             "torque_rate_sd" => b.torque_rate_sd = v,
             "q_s_stop" => b.q_s_stop = v,
             "q_m_stop" => b.q_m_stop = v,

@@ -43,11 +43,11 @@ pub struct Args {
     /// points where the filter restarts (stop start, standstill, driven wheel, gap, every 10 s of
     /// coasting) is smoothed and written as soon as it and its braking event are closed, so memory
     /// is bounded by the longest segment, not by the log: a log of N frames whose longest segment
-    /// has n frames needs about 2 KB × n on top of the forward run with the bank (≈ 0.4 MB per
-    /// second of a stop with wheel speeds and brake at 100 Hz), 0.45 KB × n with the paper filter,
-    /// whatever N. Measured peak RSS (bank): 12 simulated stops one after another (13 530 frames)
-    /// 11.4 MB (5.3 MB without --smooth); one 22 s snow stop from 40 m/s (4 384 frames, one
-    /// segment) 14.1 MB.
+    /// has n frames needs about 2.7 KB × n on top of the forward run with the bank (≈ 0.5 MB per
+    /// second of a stop with wheel speeds and brake at 100 Hz), 0.45 KB × n with the paper
+    /// filter, whatever N. Measured peak RSS (bank, `bench/smooth_memory.sh`): 12 simulated stops
+    /// one after another (13 530 frames) 13.0 MB (4.9 MB without --smooth); one 22 s snow stop
+    /// from 40 m/s (4 384 frames, one segment) 16.3 MB.
     #[arg(long)]
     pub smooth: bool,
     /// Write a JSON summary: final mass ± σ, road class, braking events, NIS statistics,

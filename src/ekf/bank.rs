@@ -76,12 +76,6 @@ pub struct BankConfig {
     pub q_torque_rate: f64,
     /// Prior σ of the torque rate (N·m/s).
     pub torque_rate_sd: f64,
-    /// In steady braking (no excitation), update the torque and its rate from the torque
-    /// samples only (Schmidt: the other measurements treat them as consider states). Under
-    /// slip control the torque's unpredictable part is the controller's reaction to the
-    /// wheel-speed noise, so letting ω correct the torque feeds that noise back into it
-    /// (docs/ESTIMATOR.md, "Consistency").
-    pub torque_consider_when_quiet: bool,
     /// Smoothing factor of the running mean of squared torque differences that adapts the
     /// torque random walk (q_T = max(q_torque, (mean Δz² − 2σ_T²)/Δt)).
     pub torque_alpha: f64,
@@ -176,7 +170,6 @@ impl Default for BankConfig {
             q_torque: 1.0,
             q_torque_rate: 1.0,
             torque_rate_sd: 500.0,
-            torque_consider_when_quiet: true,
             torque_alpha: 0.05,
             s_sd: 0.1,
             bias_sd: 0.3,
@@ -852,14 +845,6 @@ impl BankFilter {
             if self.standstill {
                 mask[W] = 0.0;
                 mask[V] = 0.0;
-            }
-            if cfg.torque_consider_when_quiet
-                && kind != MeasKind::BrakeTorque
-                && braking
-                && self.t > self.excited_until
-            {
-                mask[T] = 0.0;
-                mask[R_] = 0.0;
             }
             let out = m.ekf.update_scalar(&m.model, z, zhat, &h, r, &mask);
             outs[k] = Some((out.innovation, out.s));
