@@ -171,7 +171,13 @@ fn main() {
                     .iter()
                     .filter(|w| w.est.t >= onset)
                     .step_by(100)
-                    .map(|w| format!("{:.1}:{:?}", w.est.t - onset, w.est.p_surface.map(|p| (p * 100.0).round() / 100.0)))
+                    .map(|w| {
+                        format!(
+                            "{:.1}:{:?}",
+                            w.est.t - onset,
+                            w.est.p_surface.map(|p| (p * 100.0).round() / 100.0)
+                        )
+                    })
                     .collect();
                 println!(
                     "misclassified at the end: {} (guess {:.3}, scale {:.3}) {:?}",

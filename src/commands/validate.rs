@@ -10,7 +10,7 @@ use crate::commands::simulate::{parse_kind_value, sensor_specs};
 use crate::ekf::bank::BankConfig;
 use crate::ekf::paper::PaperConfig;
 use crate::ekf::validate::{
-    FilterChoice, MASS_TIMES, Metrics, SETTLE_BAND_PCT, draw_run, evaluate, run_one,
+    FilterChoice, MASS_TIMES, Metrics, RunSpec, SETTLE_BAND_PCT, draw_run, evaluate, run_one,
 };
 use crate::error::{Error, Result};
 use crate::sim::SensorKind;
@@ -70,6 +70,10 @@ pub struct Args {
     /// filter keeps its default brake-calibration term in the mass σ.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub gain_error: f64,
+    /// Free rolling before the brake is applied, in seconds (the accelerometer bias is learnt
+    /// then) [default: the simulator's 0.2].
+    #[arg(long, value_name = "S")]
+    pub brake_onset: Option<f64>,
     /// Print JSON instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -91,6 +95,13 @@ pub fn run(a: &Args) -> Result<()> {
         return Err(Error::input(format!(
             "--gain-error must be a percentage above -100, got {}",
             a.gain_error
+        )));
+    }
+    if let Some(x) = a.brake_onset
+        && !(x.is_finite() && (0.0..=60.0).contains(&x))
+    {
+        return Err(Error::input(format!(
+            "--brake-onset must be between 0 and 60 s, got {x}"
         )));
     }
     if !a.sensors.contains(&SensorKind::WheelSpeeds) || !a.sensors.contains(&SensorKind::Brake) {
@@ -134,7 +145,10 @@ pub fn run(a: &Args) -> Result<()> {
     for &surface in &surfaces {
         let mut results = Vec::with_capacity(a.runs as usize);
         for _ in 0..a.runs {
-            let spec = draw_run(&mut rng, surface, &vehicle, &sensors, gain_factor, filter);
+            let spec = RunSpec {
+                brake_onset_s: a.brake_onset,
+                ..draw_run(&mut rng, surface, &vehicle, &sensors, gain_factor, filter)
+            };
             results.push(run_one(&spec, &vehicle)?);
             pb.inc(1);
         }

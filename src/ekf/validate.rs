@@ -40,6 +40,8 @@ pub struct RunSpec {
     /// T_b = k_file · p_measured while the plant brakes with k_file · factor · p.
     pub gain_factor: f64,
     pub filter: FilterChoice,
+    /// Free rolling before the brake is applied (s); `None` = the simulator's default, 0.2 s.
+    pub brake_onset_s: Option<f64>,
 }
 
 /// The initial mass guess is drawn uniformly within ±this fraction of the true mass.
@@ -77,6 +79,7 @@ impl RunSpec {
             sensors: SimConfig::default_sensors(),
             gain_factor: 1.0,
             filter: FilterChoice::Bank(BankConfig::tier_a()),
+            brake_onset_s: None,
         }
     }
 }
@@ -105,6 +108,7 @@ pub fn draw_run(
         sensors: sensors.to_vec(),
         gain_factor,
         filter,
+        brake_onset_s: None,
     }
 }
 
@@ -141,12 +145,14 @@ type MemberState = (nalgebra::Vector4<f64>, nalgebra::Matrix4<f64>, (f64, f64));
 
 /// Simulate one run and filter it.
 pub fn run_one(spec: &RunSpec, vehicle: &Vehicle) -> Result<RunResult> {
+    let base = SimConfig::for_surface(spec.surface);
     let cfg = SimConfig {
         friction_scale: spec.friction_scale,
         mass_kg: spec.mass_true,
         sensors: spec.sensors.clone(),
         seed: spec.seed,
-        ..SimConfig::for_surface(spec.surface)
+        brake_onset_s: spec.brake_onset_s.unwrap_or(base.brake_onset_s),
+        ..base
     };
     let truth_vehicle = Vehicle {
         brake_gain_nm_per_bar: vehicle.brake_gain_nm_per_bar * spec.gain_factor,
