@@ -1,8 +1,15 @@
-//! Where the bank's NEES comes from: the normalised errors e²/P of ω, v, s and m of the
-//! reported class, averaged over Monte Carlo runs, at times after brake onset.
+//! Where the bank's NEES comes from: the normalised errors e²/σ² of ω, v, μ and m of the
+//! reported estimate (and of the most probable class's brake torque), averaged over Monte
+//! Carlo runs drawn as `canekf validate` draws them, at times after brake onset.
 //!
 //! `cargo run --release --example nees_components -- [SURFACE] [RUNS] [SENSORS]`
-//! e.g. `... -- snow 50 wheel-speeds,brake,accel`.
+//! e.g. `... -- snow 50 wheel-speeds,brake,accel`. Environment:
+//! - `SKIP=n`: skip n draws first (`SKIP=150` gives the snow runs of `canekf validate`);
+//! - `CANEKF_TUNE="name=value,..."`: override bank parameters (see `tune`);
+//! - `NOISE_<sensor>=σ`: a sensor's noise, e.g. `NOISE_brake=0.01` (the filter is told);
+//! - `PER_RUN=1`: each run's mean NEES, NIS and misclassifications instead of the table;
+//! - `TRACE=k [TRACE_T=s TRACE_FROM=s TRACE_TO=s]`: the rows of the run with the k-th largest
+//!   NEES at TRACE_T s after onset.
 
 use canekf::ekf::bank::BankConfig;
 use canekf::ekf::core::chi2_mean_band;
