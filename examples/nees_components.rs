@@ -242,6 +242,18 @@ fn main() {
             .sum::<f64>()
             / runs as f64;
         let nis: f64 = results.iter().map(|r| r.rows[i].est.nis).sum::<f64>() / runs as f64;
+        let k = Surface::ALL.iter().position(|x| *x == surface).unwrap_or(0);
+        let p_true: f64 = results
+            .iter()
+            .map(|r| r.rows[i].est.p_surface[k])
+            .sum::<f64>()
+            / runs as f64;
+        let m_rmse = (results
+            .iter()
+            .map(|r| (100.0 * (r.rows[i].est.mass / r.spec.mass_true - 1.0)).powi(2))
+            .sum::<f64>()
+            / runs as f64)
+            .sqrt();
         let mut parts = [0.0; 4];
         let mut nees = 0.0;
         for r in &results {
@@ -266,7 +278,7 @@ fn main() {
         all.sort_by(|a, b| a.0.total_cmp(&b.0));
         let (mx, g) = all[all.len() - 1];
         println!(
-            "{dt:>10.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} | {nees:>5.2}  median {:.2}, max {mx:.1} (guess {g:.2}); torque e²/σ² {tn:.2}; NIS {nis:.2}",
+            "{dt:>10.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} | {nees:>5.2}  median {:.2}, max {mx:.1} (guess {g:.2}); torque e²/σ² {tn:.2}; NIS {nis:.2}; p(true class) {p_true:.3}; mass RMSE {m_rmse:.3} %",
             parts[0],
             parts[1],
             parts[2],

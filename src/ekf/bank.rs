@@ -388,6 +388,7 @@ pub struct BankFilter {
     /// The torque sample before the last one, the running mean of squared second
     /// differences, and the adapted torque-rate density.
     tb_prev: f64,
+    dt_tb_prev: f64,
     d2z2: f64,
     q_rate: f64,
     excited_until: f64,
@@ -453,6 +454,7 @@ impl BankFilter {
             dz2: 2.0 * cfg.tb_sd.powi(2),
             q_torque: cfg.q_torque,
             tb_prev: f64::NAN,
+            dt_tb_prev: 0.0,
             d2z2: 6.0 * cfg.tb_sd.powi(2),
             q_rate: cfg.q_torque_rate,
             excited_until: f64::NEG_INFINITY,
@@ -1328,14 +1330,22 @@ impl Estimator for BankFilter {
                     self.q_torque =
                         ((self.dz2 - margin * 2.0 * cfg.tb_sd.powi(2)) / dt_t).max(cfg.q_torque);
                     // The same for the rate: with white jerk of density q_r the second
-                    // difference has var(Δ²z) = (2/3) q_r Δt³ + 6σ_T².
-                    if self.tb_prev.is_finite() {
-                        let d2 = tb - 2.0 * self.tb + self.tb_prev;
+                    // difference has var(Δ²z) = (2/3) q_r h³ + 6σ_T² (uniform spacing h;
+                    // with jitter, the difference of the two slopes times their mean
+                    // interval, and its noise term to match; intervals floored at 1 ms).
+                    if self.tb_prev.is_finite() && self.dt_tb_prev > 0.0 {
+                        let (i1, i0) = (dt_t.max(1e-3), self.dt_tb_prev.max(1e-3));
+                        let h = 0.5 * (i1 + i0);
+                        let d2 = ((tb - self.tb) / i1 - (self.tb - self.tb_prev) / i0) * h;
+                        let noise = cfg.tb_sd.powi(2)
+                            * h
+                            * h
+                            * (1.0 / (i1 * i1) + (1.0 / i1 + 1.0 / i0).powi(2) + 1.0 / (i0 * i0));
                         self.d2z2 += a * (d2 * d2 - self.d2z2);
-                        self.q_rate = ((self.d2z2 - margin * 6.0 * cfg.tb_sd.powi(2))
-                            / (2.0 / 3.0 * dt_t.powi(3)))
-                        .max(cfg.q_torque_rate);
+                        self.q_rate = ((self.d2z2 - margin * noise) / (2.0 / 3.0 * h.powi(3)))
+                            .max(cfg.q_torque_rate);
                     }
+                    self.dt_tb_prev = dt_t;
                 }
                 self.tb_prev = self.tb;
                 self.t_tb = m.t;
@@ -1347,7 +1357,7 @@ impl Estimator for BankFilter {
                     if self.tb_jump > 0.0 {
                         // The torque and its rate may have changed by as much.
                         let rate_var = if dt_t > 0.0 && dt_t.is_finite() {
-                            (self.tb_jump / dt_t).powi(2)
+                            (self.tb_jump / dt_t.max(1e-3)).powi(2)
                         } else {
                             0.0
                         };
