@@ -13,7 +13,7 @@
 
 use canekf::ekf::bank::BankConfig;
 use canekf::ekf::core::chi2_mean_band;
-use canekf::ekf::validate::{FilterChoice, RunSpec, evaluate, run_one};
+use canekf::ekf::validate::{FilterChoice, RunSpec, evaluate, nees_band, nees_series, run_one};
 use canekf::sim::rng::Rng;
 use canekf::sim::{SensorKind, SensorSpec};
 use canekf::surface::Surface;
@@ -61,24 +61,14 @@ fn main() {
         })
         .collect();
     let m = evaluate(&results);
-    let (lo, hi) = chi2_mean_band(runs, 4.0, 1.959964);
+    let (lo, hi) = nees_band(runs);
     let n_min = results.iter().map(|r| r.rows.len()).min().unwrap_or(0);
     let onset = results[0].onset;
-    let (mut below, mut above, mut total, mut sum) = (0, 0, 0, 0.0);
-    for i in 0..n_min {
-        if results[0].rows[i].est.t < onset + 0.2 {
-            continue;
-        }
-        let mean = results
-            .iter()
-            .map(|r| r.rows[i].nees.unwrap_or(f64::NAN))
-            .sum::<f64>()
-            / runs as f64;
-        total += 1;
-        sum += mean;
-        below += (mean < lo) as usize;
-        above += (mean > hi) as usize;
-    }
+    let series = nees_series(&results);
+    let total = series.len();
+    let below = series.iter().filter(|(_, x)| *x < lo).count();
+    let above = series.iter().filter(|(_, x)| *x > hi).count();
+    let sum: f64 = series.iter().map(|(_, x)| x).sum();
     println!(
         "{surface}: {runs} runs, NEES pass {:.2} (band [{lo:.2}, {hi:.2}]; below {:.2}, above {:.2}, mean {:.2}; mass RMSE % {:.2} {:.2} {:.2}; v {:.3}, λ {:.4}, μ {:.4}; class {:.2}/{:.2})",
         m.nees_pass,

@@ -518,34 +518,14 @@ impl BankFilter {
     /// (s does not: it scales a different curve in each), so this is what the validation's
     /// NEES checks.
     pub fn reported(&self) -> (nalgebra::Vector4<f64>, nalgebra::Matrix4<f64>) {
-        let p = self.probabilities();
-        let per: Vec<(nalgebra::Vector4<f64>, nalgebra::Matrix4<f64>)> = self
-            .members
-            .iter()
-            .map(|m| {
-                let x = &m.ekf.x;
-                let (mu, dmu) = m.model.mu(x);
-                let mass = x[K_] / x[S];
-                let mut g = nalgebra::SMatrix::<f64, 4, N>::zeros();
-                g[(0, W)] = 1.0;
-                g[(1, V)] = 1.0;
-                for c in 0..N {
-                    g[(2, c)] = dmu[c];
-                }
-                g[(3, S)] = -x[K_] / (x[S] * x[S]);
-                g[(3, K_)] = 1.0 / x[S];
-                let mut c = g * m.ekf.p * g.transpose();
-                c[(3, 3)] += (mass * self.cfg.brake_gain_sd).powi(2);
-                (nalgebra::Vector4::new(x[W], x[V], mu, mass), c)
-            })
-            .collect();
-        let mean: nalgebra::Vector4<f64> = per.iter().zip(p).map(|((x, _), w)| x * w).sum();
-        let cov = per
-            .iter()
-            .zip(p)
-            .map(|((x, c), w)| (c + (x - mean) * (x - mean).transpose()) * w)
-            .sum();
-        (mean, cov)
+        let states: Vec<(Vector<N>, Matrix<N>)> =
+            self.members.iter().map(|m| (m.ekf.x, m.ekf.p)).collect();
+        let (mean, cov) = self.mixture(&states, &self.probabilities());
+        let pick = [0, 1, 3, 4];
+        (
+            nalgebra::Vector4::from_fn(|i, _| mean[pick[i]]),
+            nalgebra::Matrix4::from_fn(|i, j| cov[(pick[i], pick[j])]),
+        )
     }
 
     /// NIS of each class's last wheel-speed update.
@@ -1047,7 +1027,8 @@ impl BankFilter {
         let p = self.probabilities();
         let states: Vec<(Vector<N>, Matrix<N>)> =
             self.members.iter().map(|m| (m.ekf.x, m.ekf.p)).collect();
-        let (mean, var) = self.mixture(&states, &p);
+        let (mean, cov) = self.mixture(&states, &p);
+        let sd = |i: usize| cov[(i, i)].max(0.0).sqrt();
         Estimate {
             t,
             omega: mean[0],
@@ -1055,11 +1036,11 @@ impl BankFilter {
             slip: mean[2],
             mu: mean[3],
             mass: mean[4],
-            omega_sd: var[0].sqrt(),
-            v_sd: var[1].sqrt(),
-            slip_sd: var[2].sqrt(),
-            mu_sd: var[3].sqrt(),
-            mass_sd: var[4].sqrt(),
+            omega_sd: sd(0),
+            v_sd: sd(1),
+            slip_sd: sd(2),
+            mu_sd: sd(3),
+            mass_sd: sd(4),
             surface: Surface::ALL[self.map],
             p_surface: p,
             nis: if nis.is_finite() { nis.min(1e6) } else { 1e6 },
@@ -1067,36 +1048,45 @@ impl BankFilter {
         }
     }
 
-    /// Mixture of [ω, v, λ, μ, m] over the classes' internal states: means and variances
-    /// (with the spread of the means).
-    fn mixture(&self, states: &[(Vector<N>, Matrix<N>)], p: &[f64; 4]) -> ([f64; 5], [f64; 5]) {
-        let mut mean = [0.0; 5];
-        let mut rows = Vec::with_capacity(K);
-        for (m, (x, pm)) in self.members.iter().zip(states) {
-            let (_, pphys) = to_physical(x, pm);
-            let mass = x[K_] / x[S];
-            let (lam, lw, lv) = m.model.slip(x);
-            let (mu, dmu) = m.model.mu(x);
-            let gl = row([lw, lv, 0.0, 0.0, 0.0, 0.0, 0.0]);
-            let var_l = (gl * pm * gl.transpose())[(0, 0)];
-            let var_mu = (dmu * pm * dmu.transpose())[(0, 0)];
-            let vals = [x[W], x[V], lam, mu, mass];
-            let var_m = pphys[(M, M)] + (mass * self.cfg.brake_gain_sd).powi(2);
-            let vars = [pm[(W, W)], pm[(V, V)], var_l, var_mu, var_m];
-            rows.push((vals, vars));
-        }
-        for (k, (vals, _)) in rows.iter().enumerate() {
-            for i in 0..5 {
-                mean[i] += p[k] * vals[i];
-            }
-        }
-        let mut var = [0.0; 5];
-        for (k, (vals, vars)) in rows.iter().enumerate() {
-            for i in 0..5 {
-                var[i] += p[k] * (vars[i].max(0.0) + (vals[i] - mean[i]).powi(2));
-            }
-        }
-        (mean, var)
+    /// Mixture of [ω, v, λ, μ, m] over the classes' internal states as one Gaussian: each
+    /// class's covariance mapped from its state by the Jacobian of (ω, v, λ(ω, v),
+    /// s·μ_class(λ), κ/s) with the brake-calibration consider term on the mass, then
+    /// probability-weighted covariances plus the spread of the means.
+    fn mixture(
+        &self,
+        states: &[(Vector<N>, Matrix<N>)],
+        p: &[f64; 4],
+    ) -> (nalgebra::Vector5<f64>, nalgebra::Matrix5<f64>) {
+        let per: Vec<(nalgebra::Vector5<f64>, nalgebra::Matrix5<f64>)> = self
+            .members
+            .iter()
+            .zip(states)
+            .map(|(m, (x, pm))| {
+                let (lam, lw, lv) = m.model.slip(x);
+                let (mu, dmu) = m.model.mu(x);
+                let mass = x[K_] / x[S];
+                let mut g = nalgebra::SMatrix::<f64, 5, N>::zeros();
+                g[(0, W)] = 1.0;
+                g[(1, V)] = 1.0;
+                g[(2, W)] = lw;
+                g[(2, V)] = lv;
+                for c in 0..N {
+                    g[(3, c)] = dmu[c];
+                }
+                g[(4, S)] = -x[K_] / (x[S] * x[S]);
+                g[(4, K_)] = 1.0 / x[S];
+                let mut c = g * pm * g.transpose();
+                c[(4, 4)] += (mass * self.cfg.brake_gain_sd).powi(2);
+                (nalgebra::Vector5::new(x[W], x[V], lam, mu, mass), c)
+            })
+            .collect();
+        let mean: nalgebra::Vector5<f64> = per.iter().zip(p).map(|((x, _), w)| x * *w).sum();
+        let cov = per
+            .iter()
+            .zip(p)
+            .map(|((x, c), w)| (c + (x - mean) * (x - mean).transpose()) * *w)
+            .sum();
+        (mean, cov)
     }
 
     /// Keep the forward pass of every class for [`BankFilter::smoothed`]. Call before the
@@ -1228,7 +1218,8 @@ impl BankFilter {
                 for (m, (x, _)) in self.members.iter().zip(states.iter_mut()) {
                     m.model.constrain(x);
                 }
-                let (mean, var) = self.mixture(&states, &p);
+                let (mean, cov) = self.mixture(&states, &p);
+                let sd = |i: usize| cov[(i, i)].max(0.0).sqrt();
                 sanitize(
                     Estimate {
                         omega: mean[0],
@@ -1236,11 +1227,11 @@ impl BankFilter {
                         slip: mean[2],
                         mu: mean[3],
                         mass: mean[4],
-                        omega_sd: var[0].sqrt(),
-                        v_sd: var[1].sqrt(),
-                        slip_sd: var[2].sqrt(),
-                        mu_sd: var[3].sqrt(),
-                        mass_sd: var[4].sqrt(),
+                        omega_sd: sd(0),
+                        v_sd: sd(1),
+                        slip_sd: sd(2),
+                        mu_sd: sd(3),
+                        mass_sd: sd(4),
                         ..*f
                     },
                     Some(f),

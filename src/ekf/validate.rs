@@ -348,6 +348,32 @@ fn quantile_time(v: &[Option<f64>], q: f64) -> Option<f64> {
     x.is_finite().then_some(x)
 }
 
+/// The two-sided 95 % band of the NEES of [ω, v, μ, m] averaged over `runs` runs.
+pub fn nees_band(runs: usize) -> (f64, f64) {
+    chi2_mean_band(runs, 4.0, 1.959964)
+}
+
+/// The NEES averaged over the runs at each wheel-speed instant (by sample index) from 0.2 s
+/// after brake onset: (time after onset, mean). Instants where a run has no NEES are left out.
+pub fn nees_series(results: &[RunResult]) -> Vec<(f64, f64)> {
+    let Some(first) = results.first() else {
+        return Vec::new();
+    };
+    let n_min = results.iter().map(|r| r.rows.len()).min().unwrap_or(0);
+    (0..n_min)
+        .filter(|&i| first.rows[i].est.t >= first.onset + 0.2)
+        .filter_map(|i| {
+            let vals: Vec<f64> = results.iter().filter_map(|r| r.rows[i].nees).collect();
+            (vals.len() == results.len()).then(|| {
+                (
+                    first.rows[i].est.t - first.onset,
+                    vals.iter().sum::<f64>() / vals.len() as f64,
+                )
+            })
+        })
+        .collect()
+}
+
 /// Figures over a set of runs.
 pub fn evaluate(results: &[RunResult]) -> Metrics {
     let mut m = Metrics {
@@ -407,25 +433,11 @@ pub fn evaluate(results: &[RunResult]) -> Metrics {
     m.settle_median_s = quantile_time(&settle, 0.5);
     m.settle_p95_s = quantile_time(&settle, 0.95);
     m.settle_never = settle.iter().filter(|t| t.is_none()).count();
-    // NEES averaged over runs at each sample index, after 0.2 s from onset.
-    let n_min = results.iter().map(|r| r.rows.len()).min().unwrap_or(0);
-    let (mut pass, mut total, mut sum) = (0usize, 0usize, 0.0);
-    let (lo, hi) = chi2_mean_band(results.len(), 4.0, 1.959964);
-    for i in 0..n_min {
-        if results[0].rows[i].est.t < results[0].onset + 0.2 {
-            continue;
-        }
-        let vals: Vec<f64> = results.iter().filter_map(|r| r.rows[i].nees).collect();
-        if vals.len() != results.len() {
-            continue;
-        }
-        let mean = vals.iter().sum::<f64>() / vals.len() as f64;
-        total += 1;
-        sum += mean;
-        if (lo..=hi).contains(&mean) {
-            pass += 1;
-        }
-    }
+    let series = nees_series(results);
+    let (lo, hi) = nees_band(results.len());
+    let total = series.len();
+    let pass = series.iter().filter(|(_, x)| (lo..=hi).contains(x)).count();
+    let sum: f64 = series.iter().map(|(_, x)| x).sum();
     (m.nees_pass, m.nees_mean) = if total > 0 {
         (pass as f64 / total as f64, sum / total as f64)
     } else {
