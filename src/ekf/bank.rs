@@ -76,8 +76,10 @@ pub struct BankConfig {
     pub q_torque_rate: f64,
     /// Prior σ of the torque rate (N·m/s).
     pub torque_rate_sd: f64,
-    /// Smoothing factor of the running mean of squared torque differences that adapts the
-    /// torque random walk (q_T = max(q_torque, (mean Δz² − 2σ_T²)/Δt)).
+    /// Smoothing factor of the running means of squared torque first and second differences:
+    /// the second ones adapt the torque-rate density (see `q_torque_rate`), the first ones
+    /// measure the torque's variability, q_T = max(q_torque, (mean Δz² − 2σ_T²)/Δt), which
+    /// only decides excitation (`excitation_q`).
     pub torque_alpha: f64,
     /// Priors: friction scale N(1, s_sd²), bias N(0, bias_sd²), v₀ = rω₀ ± v0_sd.
     pub s_sd: f64,
@@ -1310,7 +1312,7 @@ impl Estimator for BankFilter {
                 let dz = tb - self.tb;
                 self.tb_jump = (dz.abs() - noise).max(0.0);
                 // Covariance matching: the torque's own variability from the first
-                // differences of its samples, var(Δz) = q_T Δt + 2σ_T².
+                // differences of its samples, var(Δz) = q_T Δt + 2σ_T² (decides excitation).
                 let dt_t = m.t - self.t_tb;
                 if self.t_tb.is_finite() && dt_t > 0.0 {
                     self.dz2 += cfg.torque_alpha * (dz * dz - self.dz2);
