@@ -391,6 +391,10 @@ pub struct BankFilter {
     /// differences, and the adapted torque-rate density.
     tb_prev: f64,
     dt_tb_prev: f64,
+    /// The regular spacing of the torque samples and the count of irregular intervals in a
+    /// row ([`Self::adapt_torque_noise`]).
+    dt_tb_nom: f64,
+    irregular: usize,
     d2z2: f64,
     q_rate: f64,
     excited_until: f64,
@@ -457,6 +461,8 @@ impl BankFilter {
             q_torque: cfg.q_torque,
             tb_prev: f64::NAN,
             dt_tb_prev: 0.0,
+            dt_tb_nom: f64::NAN,
+            irregular: 0,
             d2z2: 6.0 * cfg.tb_sd.powi(2),
             q_rate: cfg.q_torque_rate,
             excited_until: f64::NEG_INFINITY,
@@ -622,6 +628,53 @@ impl BankFilter {
             let mut p = t * e.p * t.transpose();
             p[(V, V)] += q_v.max(1e-8);
             e.p = floor_eigen(&p, &mb.model.scales(), self.cfg.core.eig_floor);
+        }
+    }
+
+    /// Covariance matching on the torque samples (`tb` the new one, `dt` since the last):
+    /// the torque's variability from the first differences, var(Δz) = q_T Δt + 2σ_T² (decides
+    /// excitation), and the torque-rate density from the second differences, var(Δ²z) =
+    /// (2/3) q_Ṫ h³ + 6σ_T² for spacing h (with jitter: the difference of the two slopes times
+    /// their mean interval, and its noise term to match). The noise is subtracted with a 3σ
+    /// margin for the running mean's own scatter, so that pure sensor noise leaves both at
+    /// their floors. Only samples at the regular spacing count: a live bus can deliver frames
+    /// bunched after a stall, and one second difference over a 20 µs interval would blow the
+    /// density up for a second. The regular spacing is a running mean of the intervals within
+    /// a factor 2 of it; five irregular intervals in a row restart it (the rate changed).
+    fn adapt_torque_noise(&mut self, tb: f64, dt: f64) {
+        let cfg = self.cfg;
+        let a = cfg.torque_alpha;
+        let regular = |nom: f64, d: f64| d >= 0.5 * nom && d <= 2.0 * nom;
+        if !self.dt_tb_nom.is_finite() || self.irregular >= 5 {
+            self.dt_tb_nom = dt;
+            self.irregular = 0;
+        } else if regular(self.dt_tb_nom, dt) {
+            self.dt_tb_nom += a * (dt - self.dt_tb_nom);
+            self.irregular = 0;
+        } else {
+            self.irregular += 1;
+        }
+        let nom = self.dt_tb_nom;
+        let prev_dt = self.dt_tb_prev;
+        let prev_regular = self.tb_prev.is_finite() && regular(nom, prev_dt);
+        self.dt_tb_prev = dt;
+        if !regular(nom, dt) {
+            return;
+        }
+        let margin = 1.0 + 3.0 * (2.0 * a / (2.0 - a)).sqrt();
+        let var = cfg.tb_sd.powi(2);
+        let dz = tb - self.tb;
+        self.dz2 += a * (dz * dz - self.dz2);
+        self.q_torque = ((self.dz2 - margin * 2.0 * var) / nom).max(cfg.q_torque);
+        if prev_regular {
+            let (i1, i0) = (dt, prev_dt);
+            let h = 0.5 * (i1 + i0);
+            let d2 = ((tb - self.tb) / i1 - (self.tb - self.tb_prev) / i0) * h;
+            let noise =
+                var * h * h * (1.0 / (i1 * i1) + (1.0 / i1 + 1.0 / i0).powi(2) + 1.0 / (i0 * i0));
+            self.d2z2 += a * (d2 * d2 - self.d2z2);
+            self.q_rate =
+                ((self.d2z2 - margin * noise) / (2.0 / 3.0 * h.powi(3))).max(cfg.q_torque_rate);
         }
     }
 
@@ -1311,34 +1364,9 @@ impl Estimator for BankFilter {
                 let noise = 3.0 * std::f64::consts::SQRT_2 * cfg.tb_sd;
                 let dz = tb - self.tb;
                 self.tb_jump = (dz.abs() - noise).max(0.0);
-                // Covariance matching: the torque's own variability from the first
-                // differences of its samples, var(Δz) = q_T Δt + 2σ_T² (decides excitation).
                 let dt_t = m.t - self.t_tb;
                 if self.t_tb.is_finite() && dt_t > 0.0 {
-                    self.dz2 += cfg.torque_alpha * (dz * dz - self.dz2);
-                    // Subtract the noise level with a 3σ margin for the running mean's own
-                    // scatter, so that pure sensor noise leaves q_T at its floor.
-                    let a = cfg.torque_alpha;
-                    let margin = 1.0 + 3.0 * (2.0 * a / (2.0 - a)).sqrt();
-                    self.q_torque =
-                        ((self.dz2 - margin * 2.0 * cfg.tb_sd.powi(2)) / dt_t).max(cfg.q_torque);
-                    // The same for the rate: with white jerk of density q_r the second
-                    // difference has var(Δ²z) = (2/3) q_r h³ + 6σ_T² (uniform spacing h;
-                    // with jitter, the difference of the two slopes times their mean
-                    // interval, and its noise term to match; intervals floored at 1 ms).
-                    if self.tb_prev.is_finite() && self.dt_tb_prev > 0.0 {
-                        let (i1, i0) = (dt_t.max(1e-3), self.dt_tb_prev.max(1e-3));
-                        let h = 0.5 * (i1 + i0);
-                        let d2 = ((tb - self.tb) / i1 - (self.tb - self.tb_prev) / i0) * h;
-                        let noise = cfg.tb_sd.powi(2)
-                            * h
-                            * h
-                            * (1.0 / (i1 * i1) + (1.0 / i1 + 1.0 / i0).powi(2) + 1.0 / (i0 * i0));
-                        self.d2z2 += a * (d2 * d2 - self.d2z2);
-                        self.q_rate = ((self.d2z2 - margin * noise) / (2.0 / 3.0 * h.powi(3)))
-                            .max(cfg.q_torque_rate);
-                    }
-                    self.dt_tb_prev = dt_t;
+                    self.adapt_torque_noise(tb, dt_t);
                 }
                 self.tb_prev = self.tb;
                 self.t_tb = m.t;
@@ -1349,8 +1377,8 @@ impl Estimator for BankFilter {
                 if self.initialised && !self.stale {
                     if self.tb_jump > 0.0 {
                         // The torque and its rate may have changed by as much.
-                        let rate_var = if dt_t > 0.0 && dt_t.is_finite() {
-                            (self.tb_jump / dt_t.max(1e-3)).powi(2)
+                        let rate_var = if self.dt_tb_nom.is_finite() {
+                            (self.tb_jump / self.dt_tb_nom).powi(2)
                         } else {
                             0.0
                         };

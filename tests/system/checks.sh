@@ -191,7 +191,7 @@ check_monitor() {
     want_rows=$(rows_of "$T/est.csv") want_mass=$(mass_of "$T/est.csv")
     start_monitor mon1
     # candump on the same bus at the same time, as the CPU yardstick.
-    candump -L "$IFACE" >/dev/null &
+    candump -L "$IFACE" >"$T/mon1.cap" &
     peer=$!
     sleep 0.3
     t0=$(cut -d' ' -f1 /proc/uptime)
@@ -208,6 +208,9 @@ check_monitor() {
         pass monitor "final mass $got_mass vs estimate $want_mass (within 0.5%), $got_rows of $want_rows rows"
     else
         fail monitor "rc $mon_rc, final mass $got_mass vs estimate $want_mass, rows $got_rows of $want_rows: $(tail -n 3 "$T/mon1.err" | tr '\n' ' ')"
+        # What the bus delivered, with its receive timestamps, for reproducing the run offline
+        # (console only; `vcan.sh --keep` keeps tests/system/work/console.log).
+        sed 's/^/CAPTURE /' "$T/mon1.cap"
     fi
     n=$(grep -c '^(' "$log")
     span=$(awk '/^\(/ { ts = substr($1, 2, length($1) - 2); if (!f) { f = ts } l = ts } END { printf "%.3f", l - f }' "$log")
