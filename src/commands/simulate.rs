@@ -72,20 +72,8 @@ pub struct Args {
     /// Stop when the vehicle speed falls below this, in m/s [default: 1].
     #[arg(long, value_name = "M/S")]
     pub v_stop: Option<f64>,
-    /// Sensors to put on the bus (comma-separated).
-    #[arg(
-        long,
-        value_enum,
-        value_delimiter = ',',
-        default_value = "wheel-speeds,brake"
-    )]
-    pub sensors: Vec<SensorKind>,
-    /// Sensor rate, KIND=HZ (repeatable), e.g. vehicle-speed=10.
-    #[arg(long, value_name = "KIND=HZ", value_parser = parse_kind_value)]
-    pub rate: Vec<(SensorKind, f64)>,
-    /// Sensor white-noise standard deviation in SI units, KIND=SD (repeatable).
-    #[arg(long, value_name = "KIND=SD", value_parser = parse_kind_value)]
-    pub noise: Vec<(SensorKind, f64)>,
+    #[command(flatten)]
+    pub sensors: SensorArgs,
     /// Random seed.
     #[arg(long, value_name = "N", default_value_t = 1)]
     pub seed: u64,
@@ -100,7 +88,7 @@ pub struct Args {
     pub quiet: bool,
 }
 
-pub(crate) fn parse_kind_value(s: &str) -> std::result::Result<(SensorKind, f64), String> {
+fn parse_kind_value(s: &str) -> std::result::Result<(SensorKind, f64), String> {
     use clap::ValueEnum;
     let (k, v) = s
         .split_once('=')
@@ -115,9 +103,34 @@ pub(crate) fn parse_kind_value(s: &str) -> std::result::Result<(SensorKind, f64)
     Ok((kind, value))
 }
 
-/// The simulator's default sensors of `kinds` with the `--rate` / `--noise` overrides
-/// (the last one given for a kind wins).
-pub(crate) fn sensor_specs(
+/// The simulated sensors, shared by `simulate` and `validate`.
+#[derive(clap::Args, Debug)]
+pub struct SensorArgs {
+    /// Sensors, comma-separated (the simulator's default sensors: 100 Hz, default noise).
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "wheel-speeds,brake"
+    )]
+    pub sensors: Vec<SensorKind>,
+    /// Sensor rate, KIND=HZ (repeatable), e.g. vehicle-speed=10 for a GPS-like reference.
+    #[arg(long, value_name = "KIND=HZ", value_parser = parse_kind_value)]
+    pub rate: Vec<(SensorKind, f64)>,
+    /// Sensor white-noise standard deviation in SI units, KIND=SD (repeatable).
+    #[arg(long, value_name = "KIND=SD", value_parser = parse_kind_value)]
+    pub noise: Vec<(SensorKind, f64)>,
+}
+
+impl SensorArgs {
+    /// The simulator's default sensors of `--sensors` with the `--rate` / `--noise`
+    /// overrides (the last one given for a kind wins).
+    pub fn specs(&self) -> Result<Vec<SensorSpec>> {
+        sensor_specs(&self.sensors, &self.rate, &self.noise)
+    }
+}
+
+fn sensor_specs(
     kinds: &[SensorKind],
     rate: &[(SensorKind, f64)],
     noise: &[(SensorKind, f64)],
@@ -178,7 +191,7 @@ impl Args {
         if let Some(x) = self.v_stop {
             c.v_stop = x;
         }
-        c.sensors = sensor_specs(&self.sensors, &self.rate, &self.noise)?;
+        c.sensors = self.sensors.specs()?;
         if !c.sensors.iter().any(|s| s.kind == SensorKind::WheelSpeeds) {
             return Err(Error::input("--sensors must include wheel-speeds"));
         }

@@ -6,7 +6,7 @@
 //! RMSE / 95th percentile at 0.5, 1 and 2 s after brake onset and at the end, the time for
 //! the mass error to enter and stay within ±2 %, classification accuracy, μ/v/λ RMSE and the NEES/NIS pass fractions.
 
-use crate::commands::simulate::{parse_kind_value, sensor_specs};
+use crate::commands::simulate::SensorArgs;
 use crate::ekf::bank::BankConfig;
 use crate::ekf::paper::PaperConfig;
 use crate::ekf::validate::{
@@ -42,21 +42,9 @@ pub struct Args {
     /// Vehicle file (TOML): the simulator's truth and the filter's prior.
     #[arg(long)]
     pub vehicle: Option<PathBuf>,
-    /// Sensors, comma-separated (the simulator's default sensors: 100 Hz, default noise).
-    #[arg(
-        long,
-        value_enum,
-        value_delimiter = ',',
-        default_value = "wheel-speeds,brake"
-    )]
-    pub sensors: Vec<SensorKind>,
-    /// Sensor rate, KIND=HZ (repeatable), e.g. vehicle-speed=10 for a GPS-like reference.
-    #[arg(long, value_name = "KIND=HZ", value_parser = parse_kind_value)]
-    pub rate: Vec<(SensorKind, f64)>,
-    /// Sensor white-noise standard deviation in SI units, KIND=SD (repeatable). The filter
-    /// is told the same value.
-    #[arg(long, value_name = "KIND=SD", value_parser = parse_kind_value)]
-    pub noise: Vec<(SensorKind, f64)>,
+    // The filter is told the sensors' noise.
+    #[command(flatten)]
+    pub sensors: SensorArgs,
     /// Surfaces to validate (default: all four), comma-separated.
     #[arg(long, value_enum, value_delimiter = ',')]
     pub surface: Vec<Surface>,
@@ -104,7 +92,8 @@ pub fn run(a: &Args) -> Result<()> {
             "--brake-onset must be between 0 and 60 s, got {x}"
         )));
     }
-    if !a.sensors.contains(&SensorKind::WheelSpeeds) || !a.sensors.contains(&SensorKind::Brake) {
+    let kinds = &a.sensors.sensors;
+    if !kinds.contains(&SensorKind::WheelSpeeds) || !kinds.contains(&SensorKind::Brake) {
         return Err(Error::input(
             "--sensors must include wheel-speeds and brake (the filter needs ω and T_b)",
         ));
@@ -115,7 +104,7 @@ pub fn run(a: &Args) -> Result<()> {
     } else {
         a.surface.clone()
     };
-    let sensors = sensor_specs(&a.sensors, &a.rate, &a.noise)?;
+    let sensors = a.sensors.specs()?;
     let gain_factor = 1.0 + a.gain_error / 100.0;
     let filter = match a.filter {
         FilterKind::Paper => FilterChoice::Paper(PaperConfig::default()),
@@ -169,16 +158,7 @@ pub fn run(a: &Args) -> Result<()> {
 }
 
 fn print_table(a: &Args, rows: &[Row]) {
-    let names: Vec<&str> = a
-        .sensors
-        .iter()
-        .map(|s| match s {
-            SensorKind::WheelSpeeds => "wheel-speeds",
-            SensorKind::Brake => "brake",
-            SensorKind::VehicleSpeed => "vehicle-speed",
-            SensorKind::Accel => "accel",
-        })
-        .collect();
+    let names: Vec<&str> = a.sensors.sensors.iter().map(|s| s.name()).collect();
     println!(
         "canekf validate: filter {:?}, {} runs per surface, seed {}, sensors {}{}",
         a.filter,
