@@ -13,7 +13,7 @@
 
 use canekf::ekf::bank::BankConfig;
 use canekf::ekf::core::chi2_mean_band;
-use canekf::ekf::validate::{FilterChoice, RunSpec, evaluate, nees_band, nees_series, run_one};
+use canekf::ekf::validate::{FilterChoice, draw_run, evaluate, nees_band, nees_series, run_one};
 use canekf::sim::rng::Rng;
 use canekf::sim::{SensorKind, SensorSpec};
 use canekf::surface::Surface;
@@ -41,24 +41,24 @@ fn main() {
         .collect();
     let vehicle = Vehicle::default();
     let mut rng = Rng::new(1);
+    let mut cfg = BankConfig::tier_a();
+    tune(&mut cfg);
+    let mut draw = || {
+        draw_run(
+            &mut rng,
+            surface,
+            &vehicle,
+            &sensors,
+            1.0,
+            FilterChoice::Bank(cfg),
+        )
+    };
     // SKIP=n: start where `canekf validate` (seed 1) starts its (n/runs + 1)-th surface.
     for _ in 0..std::env::var("SKIP").map_or(0, |s| s.parse::<usize>().expect("a count")) {
-        rng.uniform();
-        rng.uniform();
-        rng.next_u64();
+        draw();
     }
     let results: Vec<_> = (0..runs)
-        .map(|_| {
-            let mut spec = RunSpec::new(surface, 0);
-            spec.friction_scale = 0.9 + 0.2 * rng.uniform();
-            spec.mass_guess = vehicle.mass_kg * (0.7 + 0.6 * rng.uniform());
-            spec.seed = rng.next_u64();
-            spec.sensors = sensors.clone();
-            if let FilterChoice::Bank(b) = &mut spec.filter {
-                tune(b);
-            }
-            run_one(&spec, &vehicle).expect("a valid run")
-        })
+        .map(|_| run_one(&draw(), &vehicle).expect("a valid run"))
         .collect();
     let m = evaluate(&results);
     let (lo, hi) = nees_band(runs);
