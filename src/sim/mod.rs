@@ -458,16 +458,113 @@ enum Command {
 const DECEL_KP: f64 = 1.0;
 const DECEL_KI: f64 = 10.0;
 
-struct Simulator<'a> {
+/// What the single stop and a phase run share: the plant and its state, the clock, the
+/// sensors and the run's counters.
+struct Core<'a> {
     cfg: &'a SimConfig,
     plant: PlantParams,
     x: State,
     t: f64,
-    cmd: Command,
     sensors: SensorBank,
     locked_s: f64,
     samples: u64,
     steps: u64,
+}
+
+impl<'a> Core<'a> {
+    /// Free rolling at `v0` at t = 0.
+    fn new(cfg: &'a SimConfig, plant: PlantParams) -> Core<'a> {
+        Core {
+            cfg,
+            plant,
+            x: State {
+                v: cfg.v0,
+                omega: cfg.v0 / plant.r,
+                p: 0.0,
+                impulse: 0.0,
+            },
+            t: 0.0,
+            sensors: SensorBank::new(&cfg.sensors, cfg.seed),
+            locked_s: 0.0,
+            samples: 0,
+            steps: 0,
+        }
+    }
+
+    fn truth(&self) -> TruthRow {
+        let x = &self.x;
+        TruthRow {
+            t: self.t,
+            omega: x.omega,
+            v: x.v,
+            slip: self.plant.slip(x),
+            mu: self.plant.mu(x),
+            mass: self.plant.m,
+            brake_torque: self.plant.brake_torque(x),
+            brake_pressure: x.p,
+            surface: self.cfg.surface,
+        }
+    }
+
+    /// The sensor samples due at the current instant, each with its truth row.
+    fn sample(&mut self, on_sample: &mut dyn FnMut(&Sample), on_truth: &mut dyn FnMut(&TruthRow)) {
+        let truth = self.truth();
+        self.samples += self.sensors.sample_due(
+            self.t,
+            TIME_TOL,
+            &self.plant,
+            &self.x,
+            on_sample,
+            &mut || on_truth(&truth),
+        ) as u64;
+    }
+
+    /// The earliest of the next sensor sample, the end of the run and `others`, strictly
+    /// after the current instant.
+    fn next_event(&self, others: impl IntoIterator<Item = f64>) -> f64 {
+        let t = self.t;
+        let mut te = self.cfg.duration_s;
+        let sensor = self.sensors.next_event_after(t, TIME_TOL);
+        for c in sensor.into_iter().chain(others) {
+            if c > t + TIME_TOL && c < te {
+                te = c;
+            }
+        }
+        te
+    }
+
+    /// Equal RK4 substeps to `te`: at most `dt`, and at most 1/a where the plant is stiff.
+    fn substeps(&self, te: f64) -> (u64, f64) {
+        let span = te - self.t;
+        let h_max = self.cfg.dt.min(1.0 / self.plant.stiffness(&self.x));
+        let n = ((span / h_max) - 1e-9).ceil().max(1.0) as u64;
+        (n, span / n as f64)
+    }
+
+    /// Count one substep of length `h` just taken (and the time a wheel was locked).
+    fn stepped(&mut self, h: f64) {
+        self.steps += 1;
+        if self.x.omega == 0.0 && self.x.v > self.plant.v_eps {
+            self.locked_s += h;
+        }
+    }
+
+    fn summary(&self, stop: StopReason) -> Summary {
+        Summary {
+            stop,
+            t_end: self.t,
+            end: self.x,
+            omega0: self.cfg.v0 / self.plant.r,
+            locked_s: self.locked_s,
+            samples: self.samples,
+            steps: self.steps,
+        }
+    }
+}
+
+struct Simulator<'a> {
+    core: Core<'a>,
+    cmd: Command,
 }
 
 impl<'a> Simulator<'a> {
@@ -490,34 +587,27 @@ impl<'a> Simulator<'a> {
             },
         };
         Simulator {
-            cfg,
-            plant,
-            x: State {
-                v: cfg.v0,
-                omega: cfg.v0 / plant.r,
-                p: 0.0,
-                impulse: 0.0,
-            },
-            t: 0.0,
+            core: Core::new(cfg, plant),
             cmd,
-            sensors: SensorBank::new(&cfg.sensors, cfg.seed),
-            locked_s: 0.0,
-            samples: 0,
-            steps: 0,
         }
     }
 
     fn pid_time(&self, k: u64) -> f64 {
-        self.cfg.brake_onset_s + k as f64 * self.cfg.pid.ts
+        self.core.cfg.brake_onset_s + k as f64 * self.core.cfg.pid.ts
     }
 
     /// Controller sample and actuator switch at the current instant.
     fn control(&mut self) {
-        let t = self.t;
-        let (lam_target, r) = (self.cfg.target_slip, self.plant.r);
-        let x = self.x;
-        let onset = self.cfg.brake_onset_s;
-        let ts = self.cfg.pid.ts;
+        let Core {
+            cfg, plant, x, t, ..
+        } = &self.core;
+        let (t, x) = (*t, *x);
+        let (lam_target, r) = (cfg.target_slip, plant.r);
+        let onset = cfg.brake_onset_s;
+        let ts = cfg.pid.ts;
+        let (d_max, jerk) = (cfg.decel_mps2, cfg.decel_jerk);
+        let (m, kb, p_max) = (plant.m, plant.kb, cfg.p_max_bar);
+        let decel = -plant.accel(&x);
         if let Command::Pid { pid, next_k, line } = &mut self.cmd {
             if onset + *next_k as f64 * ts <= t + TIME_TOL {
                 let setpoint = lam_target * x.v;
@@ -528,9 +618,6 @@ impl<'a> Simulator<'a> {
             }
             line.advance_to(t, TIME_TOL);
         }
-        let (d_max, jerk) = (self.cfg.decel_mps2, self.cfg.decel_jerk);
-        let (m, kb, p_max) = (self.plant.m, self.plant.kb, self.cfg.p_max_bar);
-        let decel = -self.plant.accel(&x);
         if let Command::Decel {
             integ,
             next_k,
@@ -556,53 +643,25 @@ impl<'a> Simulator<'a> {
 
     /// The next event strictly after the current instant.
     fn next_event(&self) -> f64 {
-        let t = self.t;
-        let mut te = self.cfg.duration_s;
-        let mut consider = |c: f64| {
-            if c > t + TIME_TOL && c < te {
-                te = c;
-            }
-        };
-        if let Some(s) = self.sensors.next_event_after(t, TIME_TOL) {
-            consider(s);
-        }
+        let mut others = [f64::NAN; 2];
         match &self.cmd {
             Command::Pid { next_k, line, .. } | Command::Decel { next_k, line, .. } => {
-                consider(self.pid_time(*next_k));
-                if let Some(s) = line.next_switch() {
-                    consider(s);
-                }
+                others[0] = self.pid_time(*next_k);
+                others[1] = line.next_switch().unwrap_or(f64::NAN);
             }
             Command::Ramp(ramp) => {
-                let d = self.cfg.actuator_delay_s;
-                consider(ramp.onset + d);
-                consider(ramp.saturation_time() + d);
+                let d = self.core.cfg.actuator_delay_s;
+                others = [ramp.onset + d, ramp.saturation_time() + d];
             }
         }
-        te
-    }
-
-    fn truth(&self) -> TruthRow {
-        let x = &self.x;
-        TruthRow {
-            t: self.t,
-            omega: x.omega,
-            v: x.v,
-            slip: self.plant.slip(x),
-            mu: self.plant.mu(x),
-            mass: self.plant.m,
-            brake_torque: self.plant.brake_torque(x),
-            brake_pressure: x.p,
-            surface: self.cfg.surface,
-        }
+        self.core.next_event(others)
     }
 
     /// Integrate to `te`; returns false if v fell below `v_stop` on the way.
     fn integrate_to(&mut self, te: f64) -> bool {
-        let span = te - self.t;
-        let h_max = self.cfg.dt.min(1.0 / self.plant.stiffness(&self.x));
-        let n = ((span / h_max) - 1e-9).ceil().max(1.0) as u64;
-        let h = span / n as f64;
+        let c = &mut self.core;
+        let span = te - c.t;
+        let (n, h) = c.substeps(te);
         // The delayed command on this segment. Every switch and kink is an event, so inside
         // the segment it is affine: a constant (PID output held by the delay line) or the
         // ramp. Taking the affine piece from the segment's midpoint gives the right-hand limit
@@ -610,7 +669,7 @@ impl<'a> Simulator<'a> {
         let (u0, slope) = match &self.cmd {
             Command::Pid { line, .. } | Command::Decel { line, .. } => (line.output(), 0.0),
             Command::Ramp(r) => {
-                let mid = self.t + 0.5 * span - self.cfg.actuator_delay_s;
+                let mid = c.t + 0.5 * span - c.cfg.actuator_delay_s;
                 let slope = if mid > r.onset && mid < r.saturation_time() {
                     r.rate
                 } else {
@@ -619,22 +678,19 @@ impl<'a> Simulator<'a> {
                 (r.command(mid) - slope * mid, slope)
             }
         };
-        let delay = self.cfg.actuator_delay_s;
+        let delay = c.cfg.actuator_delay_s;
         let u = |t: f64| u0 + slope * (t - delay);
-        let t0 = self.t;
+        let t0 = c.t;
         for i in 0..n {
             let ti = t0 + i as f64 * h;
-            self.x = self.plant.rk4_step(&self.x, ti, h, &u);
-            self.steps += 1;
-            if self.x.omega == 0.0 && self.x.v > self.plant.v_eps {
-                self.locked_s += h;
-            }
-            if self.x.v < self.cfg.v_stop {
-                self.t = t0 + (i + 1) as f64 * h;
+            c.x = c.plant.rk4_step(&c.x, ti, h, &u);
+            c.stepped(h);
+            if c.x.v < c.cfg.v_stop {
+                c.t = t0 + (i + 1) as f64 * h;
                 return false;
             }
         }
-        self.t = te;
+        c.t = te;
         true
     }
 
@@ -645,19 +701,12 @@ impl<'a> Simulator<'a> {
     ) -> Summary {
         let stop = loop {
             self.control();
-            let truth = self.truth();
-            self.samples += self.sensors.sample_due(
-                self.t,
-                TIME_TOL,
-                &self.plant,
-                &self.x,
-                on_sample,
-                &mut || on_truth(&truth),
-            ) as u64;
-            if self.x.v < self.cfg.v_stop {
+            self.core.sample(on_sample, on_truth);
+            let c = &self.core;
+            if c.x.v < c.cfg.v_stop {
                 break StopReason::Stopped;
             }
-            if self.t >= self.cfg.duration_s - TIME_TOL {
+            if c.t >= c.cfg.duration_s - TIME_TOL {
                 break StopReason::Duration;
             }
             let te = self.next_event();
@@ -665,15 +714,7 @@ impl<'a> Simulator<'a> {
                 break StopReason::Stopped;
             }
         };
-        Summary {
-            stop,
-            t_end: self.t,
-            end: self.x,
-            omega0: self.cfg.v0 / self.plant.r,
-            locked_s: self.locked_s,
-            samples: self.samples,
-            steps: self.steps,
-        }
+        self.core.summary(stop)
     }
 }
 
@@ -692,12 +733,9 @@ const CRUISE_KI: f64 = 1.0;
 /// distance_m or until_speed; a brake phase also when v < `v_stop`. The run ends after the
 /// last phase or at `duration_s`.
 struct PhaseRun<'a> {
-    cfg: &'a SimConfig,
-    plant: PlantParams,
-    x: State,
+    core: Core<'a>,
     /// Distance travelled (m).
     pos: f64,
-    t: f64,
     phase: usize,
     t0: f64,
     pos0: f64,
@@ -707,25 +745,13 @@ struct PhaseRun<'a> {
     integ: f64,
     next_k: u64,
     drive: f64,
-    sensors: SensorBank,
-    locked_s: f64,
-    samples: u64,
-    steps: u64,
 }
 
 impl<'a> PhaseRun<'a> {
     fn new(cfg: &'a SimConfig, plant: PlantParams) -> PhaseRun<'a> {
         let mut r = PhaseRun {
-            cfg,
-            plant,
-            x: State {
-                v: cfg.v0,
-                omega: cfg.v0 / plant.r,
-                p: 0.0,
-                impulse: 0.0,
-            },
+            core: Core::new(cfg, plant),
             pos: 0.0,
-            t: 0.0,
             phase: 0,
             t0: 0.0,
             pos0: 0.0,
@@ -735,43 +761,39 @@ impl<'a> PhaseRun<'a> {
             integ: 0.0,
             next_k: 0,
             drive: 0.0,
-            sensors: SensorBank::new(&cfg.sensors, cfg.seed),
-            locked_s: 0.0,
-            samples: 0,
-            steps: 0,
         };
         r.enter();
         r
     }
 
     fn cur(&self) -> &'a car::Phase {
-        &self.cfg.phases[self.phase]
+        &self.core.cfg.phases[self.phase]
     }
 
     fn enter(&mut self) {
         use car::PhaseKind as K;
         let ph = self.cur();
-        self.t0 = self.t;
+        self.t0 = self.core.t;
         self.pos0 = self.pos;
         if let Some(m) = ph.mass_kg {
-            self.plant.m = m;
+            self.core.plant.m = m;
         }
         self.v_cruise = match ph.kind {
             K::Cruise(Some(v)) => v,
-            _ => self.x.v,
+            _ => self.core.x.v,
         };
-        self.pid = Pid::new(self.cfg.pid, 0.0, self.cfg.p_max_bar);
+        self.pid = Pid::new(self.core.cfg.pid, 0.0, self.core.cfg.p_max_bar);
         self.integ = 0.0;
         self.drive = 0.0;
         match ph.kind {
-            K::Accelerate(_) | K::Cruise(_) | K::Coast => self.line.push(self.t, 0.0),
+            K::Accelerate(_) | K::Cruise(_) | K::Coast => self.line.push(self.core.t, 0.0),
             K::Stand => {
-                self.x.v = 0.0;
-                self.x.omega = 0.0;
+                self.core.x.v = 0.0;
+                self.core.x.omega = 0.0;
             }
             K::Brake(_) => {}
         }
-        self.next_k = (self.t / self.cfg.pid.ts - 1e-9).ceil().max(0.0) as u64;
+        self.next_k = (self.core.t / self.core.cfg.pid.ts - 1e-9).ceil().max(0.0) as u64;
     }
 
     fn phase_done(&self) -> bool {
@@ -779,31 +801,31 @@ impl<'a> PhaseRun<'a> {
         let ph = self.cur();
         if ph
             .duration_s
-            .is_some_and(|d| self.t >= self.t0 + d - TIME_TOL)
+            .is_some_and(|d| self.core.t >= self.t0 + d - TIME_TOL)
             || ph.distance_m.is_some_and(|d| self.pos - self.pos0 >= d)
         {
             return true;
         }
         if let Some(v) = ph.until_speed {
             let reached = match ph.kind {
-                K::Accelerate(_) => self.x.v >= v,
-                _ => self.x.v <= v,
+                K::Accelerate(_) => self.core.x.v >= v,
+                _ => self.core.x.v <= v,
             };
             if reached {
                 return true;
             }
         }
-        matches!(ph.kind, K::Brake(_)) && self.x.v < self.cfg.v_stop
+        matches!(ph.kind, K::Brake(_)) && self.core.x.v < self.core.cfg.v_stop
     }
 
     fn control(&mut self) {
         use car::{BrakeCmd as B, Drive, PhaseKind as K};
-        let (t, ts) = (self.t, self.cfg.pid.ts);
+        let (t, ts) = (self.core.t, self.core.cfg.pid.ts);
         if self.next_k as f64 * ts <= t + TIME_TOL {
-            let x = self.x;
-            let (m, r, kb) = (self.plant.m, self.plant.r, self.plant.kb);
-            let p_max = self.cfg.p_max_bar;
-            let a = self.plant.accel(&x);
+            let x = self.core.x;
+            let (m, r, kb) = (self.core.plant.m, self.core.plant.r, self.core.plant.kb);
+            let p_max = self.core.cfg.p_max_bar;
+            let a = self.core.plant.accel(&x);
             let s = t - self.t0;
             match &self.cur().kind {
                 K::Brake(B::Slip { target }) => {
@@ -842,61 +864,31 @@ impl<'a> PhaseRun<'a> {
     }
 
     fn next_event(&self) -> f64 {
-        let t = self.t;
-        let mut te = self.cfg.duration_s;
-        let mut consider = |c: f64| {
-            if c > t + TIME_TOL && c < te {
-                te = c;
-            }
-        };
-        if let Some(s) = self.sensors.next_event_after(t, TIME_TOL) {
-            consider(s);
-        }
-        consider(self.next_k as f64 * self.cfg.pid.ts);
-        if let Some(s) = self.line.next_switch() {
-            consider(s);
-        }
-        if let Some(d) = self.cur().duration_s {
-            consider(self.t0 + d);
-        }
-        te
+        let c = &self.core;
+        let end = self.cur().duration_s.map(|d| self.t0 + d);
+        let others = [
+            Some(self.next_k as f64 * c.cfg.pid.ts),
+            self.line.next_switch(),
+            end,
+        ];
+        c.next_event(others.into_iter().flatten())
     }
 
     fn integrate_to(&mut self, te: f64) {
-        let span = te - self.t;
-        let h_max = self.cfg.dt.min(1.0 / self.plant.stiffness(&self.x));
-        let n = ((span / h_max) - 1e-9).ceil().max(1.0) as u64;
-        let h = span / n as f64;
+        let (n, h) = self.core.substeps(te);
         let u0 = self.line.output();
         let u = |_: f64| u0;
-        let t0 = self.t;
+        let c = &mut self.core;
+        let t0 = c.t;
         for i in 0..n {
-            let v0 = self.x.v;
-            self.x = self
+            let v0 = c.x.v;
+            c.x = c
                 .plant
-                .rk4_step_driven(&self.x, t0 + i as f64 * h, h, &u, self.drive);
-            self.pos += 0.5 * h * (v0 + self.x.v);
-            self.steps += 1;
-            if self.x.omega == 0.0 && self.x.v > self.plant.v_eps {
-                self.locked_s += h;
-            }
+                .rk4_step_driven(&c.x, t0 + i as f64 * h, h, &u, self.drive);
+            self.pos += 0.5 * h * (v0 + c.x.v);
+            c.stepped(h);
         }
-        self.t = te;
-    }
-
-    fn truth(&self) -> TruthRow {
-        let x = &self.x;
-        TruthRow {
-            t: self.t,
-            omega: x.omega,
-            v: x.v,
-            slip: self.plant.slip(x),
-            mu: self.plant.mu(x),
-            mass: self.plant.m,
-            brake_torque: self.plant.brake_torque(x),
-            brake_pressure: x.p,
-            surface: self.cfg.surface,
-        }
+        c.t = te;
     }
 
     fn run(
@@ -907,38 +899,22 @@ impl<'a> PhaseRun<'a> {
         let stop = loop {
             while self.phase_done() {
                 self.phase += 1;
-                if self.phase == self.cfg.phases.len() {
+                if self.phase == self.core.cfg.phases.len() {
                     break;
                 }
                 self.enter();
             }
-            if self.phase == self.cfg.phases.len() {
+            if self.phase == self.core.cfg.phases.len() {
                 break StopReason::Stopped;
             }
             self.control();
-            let truth = self.truth();
-            self.samples += self.sensors.sample_due(
-                self.t,
-                TIME_TOL,
-                &self.plant,
-                &self.x,
-                on_sample,
-                &mut || on_truth(&truth),
-            ) as u64;
-            if self.t >= self.cfg.duration_s - TIME_TOL {
+            self.core.sample(on_sample, on_truth);
+            if self.core.t >= self.core.cfg.duration_s - TIME_TOL {
                 break StopReason::Duration;
             }
             let te = self.next_event();
             self.integrate_to(te);
         };
-        Summary {
-            stop,
-            t_end: self.t,
-            end: self.x,
-            omega0: self.cfg.v0 / self.plant.r,
-            locked_s: self.locked_s,
-            samples: self.samples,
-            steps: self.steps,
-        }
+        self.core.summary(stop)
     }
 }
