@@ -10,6 +10,18 @@ fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// `canekf simulate --scenario PATH EXTRA… -o -`, which must fail with exit 2: its stderr.
+fn scenario_fails(path: &Path, extra: &[&str]) -> String {
+    run_fails(
+        canekf()
+            .args(["simulate", "--scenario"])
+            .arg(path)
+            .args(extra)
+            .args(["-o", "-"]),
+        2,
+    )
+}
+
 #[test]
 fn flags_and_the_equivalent_scenario_give_identical_logs() {
     let dir = tempfile::tempdir().unwrap();
@@ -254,13 +266,7 @@ fn bad_scenarios_name_file_and_line() {
         "plant = \"car\"\n\n[[phase]]\nkind = \"brake\"\nmode = \"decel\"\ndecel = -2\n",
     )
     .unwrap();
-    let err = run_fails(
-        canekf()
-            .args(["simulate", "--scenario"])
-            .arg(&p)
-            .args(["-o", "-"]),
-        2,
-    );
+    let err = scenario_fails(&p, &[]);
     assert!(
         err.contains(&format!(
             "{}:3: decel must be a positive number",
@@ -268,13 +274,7 @@ fn bad_scenarios_name_file_and_line() {
         )),
         "{err}"
     );
-    let err = run_fails(
-        canekf()
-            .args(["simulate", "--scenario"])
-            .arg(&p)
-            .args(["--surface", "snow", "-o", "-"]),
-        2,
-    );
+    let err = scenario_fails(&p, &["--surface", "snow"]);
     assert!(err.contains("cannot be used with"), "{err}");
 }
 
@@ -347,13 +347,7 @@ fn scenario_faults_equal_the_fault_flag() {
     // A bad fault names its line of the scenario file.
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, format!("{BRAKE_STOP}{}", fault.replace("0.3", "1.5"))).unwrap();
-    let err = run_fails(
-        canekf()
-            .args(["simulate", "--scenario"])
-            .arg(&bad)
-            .args(["-o", "-"]),
-        2,
-    );
+    let err = scenario_fails(&bad, &[]);
     assert!(
         err.contains(&format!(
             "{}:11: fault 1 (drop): probability",
@@ -362,13 +356,7 @@ fn scenario_faults_equal_the_fault_flag() {
         "{err}"
     );
     std::fs::write(&bad, format!("{BRAKE_STOP}{}", fault.replace("end", "ned"))).unwrap();
-    let err = run_fails(
-        canekf()
-            .args(["simulate", "--scenario"])
-            .arg(&bad)
-            .args(["-o", "-"]),
-        2,
-    );
+    let err = scenario_fails(&bad, &[]);
     assert!(err.contains(&format!("{}:14: ", bad.display())), "{err}");
 }
 
@@ -530,13 +518,7 @@ fn the_quarter_car_refuses_what_needs_two_axles() {
         "plant = \"quarter\"\n[road]\nsurface = \"dry-asphalt\"\nsurface_right = \"snow\"\n[[phase]]\nkind = \"brake\"\n[[phase]]\nkind = \"stand\"\nduration_s = 1\n",
     )
     .unwrap();
-    let err = run_fails(
-        canekf()
-            .args(["simulate", "--scenario"])
-            .arg(&p)
-            .args(["-o", "-"]),
-        2,
-    );
+    let err = scenario_fails(&p, &[]);
     assert!(
         err.contains(&format!("{}:2: a split road", p.display())) && err.contains("one tyre"),
         "{err}"
