@@ -4,7 +4,7 @@
 //! a malformed line is an error naming the file and the line.
 
 use super::columns::{Columns, DEFAULT_CAP};
-use super::track::Track;
+use super::track::{ESTIMATE_COLUMNS, Track};
 use crate::error::{Error, LineError, Result};
 use crate::surface::Surface;
 
@@ -18,28 +18,14 @@ pub enum Table {
     Long(Vec<(String, Columns)>),
 }
 
-/// Columns known to hold numbers (track and truth): a text in one is an error, not a text column.
-const KNOWN_NUMERIC: [&str; 19] = [
-    "t",
-    "omega",
-    "v",
-    "slip",
-    "mu",
-    "mass",
-    "omega_sd",
-    "v_sd",
-    "slip_sd",
-    "mu_sd",
-    "mass_sd",
-    "p_dry_asphalt",
-    "p_wet_asphalt",
-    "p_cobblestone",
-    "p_snow",
-    "nis",
-    "brake_torque",
-    "brake_pressure",
-    "value",
-];
+/// Columns known to hold numbers (track and truth): a text in one is an error, not a text
+/// column. The track's numeric columns (its `surface` is a class name in the CSV), the time, the
+/// truth's brake columns and `decode --layout long`'s `value`.
+fn known_numeric(h: &str) -> bool {
+    h == "t"
+        || (h != "surface" && ESTIMATE_COLUMNS.contains(&h))
+        || ["brake_torque", "brake_pressure", "value"].contains(&h)
+}
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Kind {
@@ -107,7 +93,7 @@ pub fn read_from(r: impl std::io::Read, name: &str) -> Result<Table> {
         .map(|h| match h.as_str() {
             "health" => Kind::Health,
             "surface" => Kind::Surface,
-            h if KNOWN_NUMERIC.contains(&h) => Kind::Number,
+            h if known_numeric(h) => Kind::Number,
             _ => Kind::Undecided,
         })
         .collect();
@@ -174,7 +160,7 @@ pub fn read_from(r: impl std::io::Read, name: &str) -> Result<Table> {
                         format!(
                             "column {}: expected a number, found {cell:?}{}",
                             header[i],
-                            if KNOWN_NUMERIC.contains(&header[i].as_str()) {
+                            if known_numeric(&header[i]) {
                                 ""
                             } else {
                                 " (value-table texts cannot be drawn: decode without --choices)"

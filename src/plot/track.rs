@@ -19,7 +19,8 @@ pub struct Track {
     last_t: f64,
 }
 
-/// The numeric columns of the track CSV, in its order (without `surface` and `health`).
+/// The numeric columns of the track CSV, in its order (without `health`; `surface` as the
+/// class's index in `Surface::ALL`).
 pub const ESTIMATE_COLUMNS: [&str; 16] = [
     "omega",
     "v",
