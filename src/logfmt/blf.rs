@@ -35,7 +35,7 @@ use super::lines::RawSource;
 use super::{ChannelNumbers, LogWriter};
 use crate::error::{Error, LineError, Result};
 use crate::frame::{Direction, Frame, FrameKind, MAX_DATA, Record};
-use flate2::bufread::ZlibDecoder;
+use flate2::{Decompress, FlushDecompress, Status};
 use std::collections::{BTreeMap, HashMap};
 
 use std::io::{self, BufRead, Read, Seek, SeekFrom, Write};
@@ -213,6 +213,8 @@ enum Parsed {
     Frame(Record),
     /// A known object that is not a frame, or an unknown one: counted as skipped.
     Skipped,
+    /// A frame of an id the reader's filter does not want (its time, for `Prefiltered`).
+    Unwanted(u64),
     /// Not enough buffered data for the next object.
     NeedMore,
     Error(LineError),
@@ -247,6 +249,12 @@ pub struct Reader {
     skipped_total: u64,
     filter: Option<IdFilter>,
     pre: Prefiltered,
+    /// The zlib inflater and a container's compressed bytes, kept from one container to the
+    /// next.
+    inflater: Decompress,
+    zin: Vec<u8>,
+    /// The channel of the last frame and its interned name.
+    last_chan: Option<(u32, Arc<str>)>,
 }
 
 impl Reader {
@@ -315,6 +323,9 @@ impl Reader {
             skipped_total: 0,
             filter: None,
             pre: Prefiltered::default(),
+            inflater: Decompress::new(true),
+            zin: Vec::new(),
+            last_chan: None,
         })
     }
 
@@ -339,6 +350,9 @@ impl Reader {
             skipped_total: 0,
             filter: None,
             pre: Prefiltered::default(),
+            inflater: Decompress::new(true),
+            zin: Vec::new(),
+            last_chan: None,
         }
     }
 
@@ -607,11 +621,12 @@ impl Reader {
         let result: io::Result<()> = match method {
             0 => taken.read_to_end(&mut self.buf).map(|_| ()),
             2 => {
-                let limit = declared.clamp(1, MAX_CONTAINER) as u64 + 1;
-                let mut z = ZlibDecoder::new(&mut taken).take(limit);
-                let r = z.read_to_end(&mut self.buf).map(|_| ());
-                drop(z);
-                r
+                let limit = declared.clamp(1, MAX_CONTAINER) + 1;
+                self.zin.clear();
+                match read_all(&mut taken, &mut self.zin) {
+                    Ok(()) => inflate_into(&mut self.inflater, &self.zin, &mut self.buf, limit),
+                    Err(e) => Err(e),
+                }
             }
             m => {
                 let _ = io::copy(&mut taken, &mut io::sink());
@@ -649,7 +664,10 @@ impl Reader {
                 ),
             ));
         }
-        if let Err(e) = result {
+        // More than declared: the original limit (the output stops there, as the inflater
+        // would have before meeting any later corruption).
+        let over = method == 2 && got > declared.max(1);
+        if let (Err(e), false) = (result, over) {
             // Corrupt compressed data: keep what was decompressed, skip the rest.
             self.skip_padding(size);
             self.resync = true;
@@ -659,7 +677,7 @@ impl Reader {
             ));
             return true;
         }
-        if method == 2 && got > declared.max(1) {
+        if over {
             self.buf.truncate(start + declared);
             self.pending = Some(self.err(
                 obj_at,
@@ -810,8 +828,19 @@ impl Reader {
                         format!("{}: timestamp out of range", type_name(otype)),
                     ));
                 };
-                let mut b = itoa(ch);
-                let channel = self.chans.get(b.as_str());
+                if let Some(f) = &self.filter
+                    && !f.wants(frame.id, frame.extended)
+                {
+                    return Parsed::Unwanted(t_ns);
+                }
+                let channel = match &self.last_chan {
+                    Some((c, name)) if *c == ch => name.clone(),
+                    _ => {
+                        let name = self.chans.get(itoa(ch).as_str());
+                        self.last_chan = Some((ch, name.clone()));
+                        name
+                    }
+                };
                 Parsed::Frame(Record {
                     t_ns,
                     channel,
@@ -1025,6 +1054,57 @@ fn can_error_ext(b: &[u8]) -> Decoded {
     Ok((u16_at(b, 0) as u32, f, None))
 }
 
+/// Append the rest of `r` to `out` straight from its buffer (no zeroed spare capacity).
+fn read_all(r: &mut impl BufRead, out: &mut Vec<u8>) -> io::Result<()> {
+    loop {
+        let b = match r.fill_buf() {
+            Ok(b) => b,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e),
+        };
+        if b.is_empty() {
+            return Ok(());
+        }
+        let n = b.len();
+        out.extend_from_slice(b);
+        r.consume(n);
+    }
+}
+
+/// Inflate the zlib stream `input` onto the end of `out`, stopping once `limit` bytes are out
+/// (at least `limit`; the caller cuts), at the stream's end or where the input ends (a
+/// truncated stream gives what it holds). Written into the vector's spare capacity: no
+/// zeroing, no copy through a reader.
+fn inflate_into(
+    z: &mut Decompress,
+    input: &[u8],
+    out: &mut Vec<u8>,
+    limit: usize,
+) -> io::Result<()> {
+    z.reset(true);
+    let start = out.len();
+    loop {
+        let produced = out.len() - start;
+        if produced >= limit {
+            return Ok(());
+        }
+        out.reserve((limit - produced).min(CONTAINER_DATA));
+        let before = (z.total_in(), z.total_out());
+        let rest = &input[(z.total_in() as usize).min(input.len())..];
+        match z.decompress_vec(rest, out, FlushDecompress::None) {
+            Ok(Status::StreamEnd) => return Ok(()),
+            Ok(_) if (z.total_in(), z.total_out()) == before => return Ok(()),
+            Ok(_) => {}
+            Err(_) => {
+                return Err(io::Error::new(
+                    io::ErrorKind::InvalidInput,
+                    "corrupt deflate stream",
+                ));
+            }
+        }
+    }
+}
+
 /// Read until `buf` is full or the input ends; returns the bytes read.
 fn read_full(r: &mut dyn Read, buf: &mut [u8]) -> io::Result<usize> {
     let mut n = 0;
@@ -1072,15 +1152,12 @@ impl Iterator for Reader {
         loop {
             match self.parse_one() {
                 Parsed::Frame(r) => {
-                    if let Some(f) = &self.filter {
-                        let wanted = f.wants(r.frame.id, r.frame.extended);
-                        self.pre.saw(r.t_ns, !wanted);
-                        if !wanted {
-                            continue;
-                        }
+                    if self.filter.is_some() {
+                        self.pre.saw(r.t_ns, false);
                     }
                     return Some(Ok(r));
                 }
+                Parsed::Unwanted(t_ns) => self.pre.saw(t_ns, true),
                 Parsed::Skipped => continue,
                 Parsed::Error(e) => return Some(Err(e)),
                 Parsed::NeedMore => {
