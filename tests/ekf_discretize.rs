@@ -472,3 +472,73 @@ fn bank_prediction_is_bit_identical_to_the_reference() {
         }
     }
 }
+
+/// The generic Van Loan series of a symmetric Q_c is exactly symmetric, so `discretize_q`
+/// returns it without the final ½(Q + Qᵀ) (which would leave it bit for bit as it is).
+#[test]
+fn van_loan_series_is_exactly_symmetric() {
+    let mut rng = Rng::new(47);
+    for case in 0..300 {
+        let a = random_sparse::<5>(&mut rng, &[0, 1, 2, 3][..1 + case % 4]);
+        let qc = random_spd::<5>(&mut rng);
+        let qc = (qc + qc.transpose()) * 0.5;
+        let h = 1e-4 + 2e-3 * rng.uniform();
+        let q = discretize_q(&a, &qc, h);
+        assert_eq!(bits(&q), bits(&q.transpose()), "case {case}");
+        assert!(close(&q, &dense_q(&a, &qc, h), 1e-12), "case {case}");
+    }
+}
+
+/// `Ekf::update_scalar` equals the arithmetic it replaced to the bit: the Joseph form,
+/// ½(P + Pᵀ), then `floor_eigen` (now symmetrised in place and floored without a second
+/// symmetrisation), for wheel-speed, torque and acceleration rows, gated gains included and
+/// covariances down to nearly singular (the floor's slow path).
+#[test]
+fn update_is_bit_identical_to_the_reference() {
+    use canekf::ekf::MeasKind;
+    use canekf::ekf::core::{joseph_expanded, symmetrize};
+    let mut rng = Rng::new(53);
+    let cfg = CoreConfig::default();
+    let kinds = [MeasKind::WheelSpeed, MeasKind::BrakeTorque, MeasKind::Accel];
+    for case in 0..900 {
+        let model = bank_model(Surface::ALL[case % 4], &mut rng);
+        let x = bank_state(&mut rng, case);
+        let mut p0 = random_spd::<7>(&mut rng) * 10f64.powi(-((case % 9) as i32) * 2);
+        if case % 11 == 0 {
+            for c in 0..7 {
+                p0[(2, c)] = 0.0;
+                p0[(c, 2)] = 0.0;
+            }
+        }
+        let p0 = (p0 + p0.transpose()) * 0.5;
+        let (zhat, h) = model
+            .observe(&x, kinds[case % 3])
+            .expect("a bank measurement");
+        let r: f64 = [0.04, 25.0, 0.01][case % 3];
+        let z = zhat + r.sqrt() * rng.normal();
+        let mut mask = Vector::<7>::repeat(1.0);
+        if case % 2 == 0 {
+            mask[3] = 0.0;
+        }
+        let mut ekf = Ekf::new(x, p0, cfg);
+        let out = ekf.update_scalar(&model, z, zhat, &h, r, &mask);
+        // The reference.
+        let ph = p0 * h.transpose();
+        let s = (h * ph)[(0, 0)] + r;
+        let k = (ph / s).component_mul(&mask);
+        let mut x_ref = x + k * (z - zhat);
+        model.constrain(&mut x_ref);
+        let p_ref = floor_eigen(
+            &symmetrize(&joseph_expanded(&p0, &ph, s, &k)),
+            &model.scales(),
+            cfg.eig_floor,
+        );
+        assert!(out.accepted, "case {case}");
+        assert_eq!(
+            ekf.x.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            x_ref.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            "case {case}"
+        );
+        assert_eq!(bits(&ekf.p), bits(&p_ref), "case {case}");
+    }
+}

@@ -288,6 +288,10 @@ pub fn discretize_q<const N: usize>(a: &Matrix<N>, qc: &Matrix<N>, h: f64) -> Ma
             }
         }
     }
+    if symmetric {
+        // Exactly symmetric already (t(r, c) = m(c, r) + m(r, c) = t(c, r)): ½(Q + Qᵀ) = Q.
+        return q;
+    }
     symmetrize(&q)
 }
 
@@ -589,7 +593,12 @@ impl<const N: usize> Ekf<N> {
         if x.iter().all(|v| v.is_finite()) && p.iter().all(|v| v.is_finite()) {
             let (x0, p0) = (self.x, self.p);
             self.x = x;
-            self.p = floor_eigen(&p, &model.scales(), self.cfg.eig_floor);
+            // After a substep P is exactly symmetric (`symmetrize_in_place`).
+            self.p = if n > 0 {
+                floor_eigen_symmetric(p, &model.scales(), self.cfg.eig_floor)
+            } else {
+                floor_eigen(&p, &model.scales(), self.cfg.eig_floor)
+            };
             if let Some(h) = self.history.as_mut() {
                 let pr = Prediction {
                     x0,
@@ -641,10 +650,11 @@ impl<const N: usize> Ekf<N> {
         let k = (ph / s).component_mul(gain_mask);
         let mut x = self.x + k * nu;
         model.constrain(&mut x);
-        let p = symmetrize(&joseph_expanded(&self.p, &ph, s, &k));
+        let mut p = joseph_expanded(&self.p, &ph, s, &k);
+        symmetrize_in_place(&mut p);
         if x.iter().all(|v| v.is_finite()) && p.iter().all(|v| v.is_finite()) {
             self.x = x;
-            self.p = floor_eigen(&p, &model.scales(), self.cfg.eig_floor);
+            self.p = floor_eigen_symmetric(p, &model.scales(), self.cfg.eig_floor);
             self.updates += 1;
             self.consecutive_rejects = 0;
             out.accepted = true;
@@ -719,6 +729,21 @@ pub fn rts_through_break<const N: usize>(
         Some(Record::Break { x, p }) => Some(rts(history, (*x, *p), marks)),
         _ => None,
     }
+}
+
+/// [`floor_eigen`] of an exactly symmetric P (as the prediction and the update leave it):
+/// the same result, without copying and re-symmetrising P on the fast path (½(a + a) = a).
+pub fn floor_eigen_symmetric<const N: usize>(
+    p: Matrix<N>,
+    scales: &Vector<N>,
+    floor: f64,
+) -> Matrix<N> {
+    debug_assert!(p == p.transpose(), "not exactly symmetric: {p}");
+    let inv = scales.map(|s| 1.0 / s);
+    if shifted_is_pd(&p, &inv, floor) {
+        return p;
+    }
+    floor_eigen(&p, scales, floor)
 }
 
 /// Eigenvalue floor in scaled coordinates: with D = diag(scales), raise every eigenvalue of

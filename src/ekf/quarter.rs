@@ -353,20 +353,30 @@ impl Model<N> for QuarterModel {
         // their transposes). Q_d stays exactly symmetric (Q_c is, and t(i, c) = m_i(c) +
         // m_c(i) = t(c, i)), so each entry outside the block is computed once and mirrored.
         let qcd = &lin.q_c.data.0;
+        debug_assert!(
+            (0..N).all(|c| (0..N).all(|r| {
+                r == c || (r, c) == (S, K_) || (r, c) == (K_, S) || qcd[c][r].to_bits() == 0
+            })),
+            "not the bank's Q_c pattern: {}",
+            lin.q_c
+        );
         let mut coef = h;
+        // Q_c·h on Q_c's pattern (the diagonal and (s, κ)); the other entries are +0·h = +0.
         let mut q = [[0.0; N]; N];
-        for c in 0..N {
-            for r in 0..N {
-                q[c][r] = qcd[c][r] * coef;
-            }
+        for i in 0..N {
+            q[i][i] = qcd[i][i] * coef;
         }
+        q[K_][S] = qcd[K_][S] * coef;
+        q[S][K_] = qcd[S][K_] * coef;
         let mut tr = [[0.0; N]; 3];
         for k in 1..=5 {
             coef *= h / (k as f64 + 1.0);
             let mut m = [[0.0; N]; 3];
+            // Column B of A·X is never read (no Van Loan term reaches column B), so it is
+            // left at 0.
             if k == 1 {
                 // Rows W, V, T of A·Q_c.
-                for c in 0..N {
+                for c in [W, V, S, K_, T, R_] {
                     m[0][c] = an.ww * qcd[c][W]
                         + an.wv * qcd[c][V]
                         + an.wk * qcd[c][K_]
@@ -377,7 +387,7 @@ impl Model<N> for QuarterModel {
             } else {
                 // Rows W, V, T of A·X for X given by its rows W, V, T: X(j, c) = tr_c(j) for
                 // c in ROWS, 0 for the other c when j is not in ROWS.
-                for c in 0..N {
+                for c in [W, V, S, K_, T, R_] {
                     let (xk, xs, xr) = match c {
                         W => (tr[0][K_], tr[0][S], tr[0][R_]),
                         V => (tr[1][K_], tr[1][S], tr[1][R_]),
