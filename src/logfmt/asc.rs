@@ -18,8 +18,9 @@
 //! classic and CANFD lines in the layout of CANoe / python-can's ASCWriter; times relative to
 //! the first frame (whose time, to the millisecond, is the header date), 6 decimals.
 
-use super::candump::{Channels, FD_LENGTHS, days_from_civil, nibble, seconds_to_ns};
+use super::candump::{Channels, FD_LENGTHS, POW10, days_from_civil, nibble, seconds_to_ns};
 use super::input::{IdFilter, Prefiltered};
+use super::parallel::{self, CHUNK, ChunkParser, ChunkedReader, Item, Next, Parsed as Chunk};
 use super::lines::LineSource;
 use crate::error::{LineError, Result};
 use crate::frame::{Direction, Frame, FrameKind, MAX_DATA, Record};
@@ -423,21 +424,54 @@ pub struct Reader {
     st: State,
     filter: Option<IdFilter>,
     pre: Prefiltered,
+    /// Threads for the rest of a large file once its first event line has been read, and
+    /// the bytes per chunk.
+    threads: usize,
+    chunk: usize,
+    /// The chunked reader of the rest, once started, and the settings at the split (those
+    /// its workers read every chunk with).
+    par: Option<ChunkedReader>,
+    split_at: Option<Settings>,
+    par_tried: bool,
 }
 
-/// What the header and earlier lines have set.
-struct State {
+/// A file is split across threads only when at least this many chunks of it are still to be
+/// read.
+const PARALLEL_MIN_CHUNKS: u64 = 4;
+
+/// What the header lines (and, with relative times, the earlier events) have set: everything
+/// the reading of an event line depends on besides the line itself.
+#[derive(Clone, Debug, PartialEq)]
+struct Settings {
     base: Base,
     relative: bool,
     header_date: Option<u64>,
     block_date: Option<u64>,
     last_event: i64,
+}
+
+/// What the header and earlier lines have set.
+struct State {
+    set: Settings,
+    /// Interface names from `// canekf channel N = NAME` comments.
     names: HashMap<u32, Arc<str>>,
     chans: Channels,
     skipped: u64,
     /// Lines that are neither ASC header lines, comments nor events.
     foreign: u64,
+    /// A line starting with a time (an event) has been read.
+    events: bool,
 }
+
+/// What one line gave.
+enum Out {
+    Nothing,
+    Record(Record),
+    /// A rejected line: what was wrong.
+    Error(String),
+}
+
+const RANGE: &str = "timestamp out of range";
 
 impl Reader {
     /// Open a file (`-` = standard input).
@@ -449,26 +483,303 @@ impl Reader {
     pub fn new(src: LineSource) -> Reader {
         Reader {
             src,
-            st: State {
+            st: State::new(Settings {
                 base: Base::Hex,
                 relative: false,
                 header_date: None,
                 block_date: None,
                 last_event: 0,
-                names: HashMap::new(),
-                chans: Channels::default(),
-                skipped: 0,
-                foreign: 0,
-            },
+            }),
             filter: None,
             pre: Prefiltered::default(),
+            threads: 1,
+            chunk: CHUNK,
+            par: None,
+            split_at: None,
+            par_tried: false,
+        }
+    }
+
+    /// Parse the rest of a large file on `n` worker threads (see [`super::parallel`]): the
+    /// records, rejected lines and counts are those of one thread. Only a regular file with at
+    /// least four chunks ([`CHUNK`]) still to read after its first event line is split, and
+    /// only when its times are absolute (`timestamps relative` is read on one thread).
+    pub fn set_threads(&mut self, n: usize) {
+        self.threads = n.max(1);
+    }
+
+    /// [`set_threads`](Self::set_threads) with chunks of `bytes` (at least 1) instead of
+    /// [`CHUNK`]: for tests that put chunk boundaries everywhere.
+    pub fn set_threads_and_chunk(&mut self, n: usize, bytes: usize) {
+        self.threads = n.max(1);
+        self.chunk = bytes.max(1);
+    }
+
+    fn maybe_split(&mut self) {
+        self.par_tried = true;
+        if self.st.set.relative {
+            return;
+        }
+        let left = self
+            .src
+            .total_bytes()
+            .map_or(0, |t| t.saturating_sub(self.src.bytes_read()));
+        if left < PARALLEL_MIN_CHUNKS * self.chunk as u64 {
+            return;
+        }
+        let lines = self.src.line_number();
+        let inner = self.src.take_inner();
+        let filter = self.filter.clone();
+        let start = self.st.set.clone();
+        self.split_at = Some(start.clone());
+        self.par = Some(ChunkedReader::start(
+            inner,
+            self.threads,
+            self.chunk,
+            lines,
+            || AscChunks {
+                start: start.clone(),
+                st: State::new(start.clone()),
+                filter: filter.clone(),
+            },
+        ));
+    }
+
+    fn next_split(&mut self) -> Option<<Self as Iterator>::Item> {
+        let Reader {
+            src,
+            st,
+            filter,
+            par,
+            split_at,
+            ..
+        } = self;
+        let (par, start) = (par.as_mut()?, split_at.as_ref()?);
+        let next = par.next_item_with(&mut |p| reconcile(st, start, filter.as_ref(), p))?;
+        Some(match next {
+            Next::Record(r) => Ok(r),
+            Next::Rejected {
+                line,
+                complete,
+                msg,
+            } => Err(src.error(line, complete, msg)),
+            Next::Overlong(line) => Err(src.overlong(line)),
+            Next::ReadError(e) => Err(src.error(par.lines() + 1, true, format!("read error: {e}"))),
+        })
+    }
+}
+
+/// The lines of a chunk, parsed on a worker thread as [`Reader`] parses them, with the
+/// settings at the split.
+struct AscChunks {
+    start: Settings,
+    st: State,
+    filter: Option<IdFilter>,
+}
+
+/// What a worker notes at the end of a chunk: the settings it ended with when its header
+/// lines changed them, interface names and unrecognised lines.
+struct ChunkEnd {
+    set: Option<Settings>,
+    names: HashMap<u32, Arc<str>>,
+    foreign: u64,
+}
+
+impl ChunkParser for AscChunks {
+    fn begin_chunk(&mut self) {
+        if self.st.set != self.start {
+            self.st.set.clone_from(&self.start);
+        }
+        self.st.skipped = 0;
+        self.st.foreign = 0;
+    }
+
+    fn line(&mut self, text: &[u8], number: u64, complete: bool, out: &mut Chunk) {
+        match self.st.line(text, self.filter.as_ref(), &mut out.pre) {
+            Out::Nothing => {}
+            Out::Record(r) => out.items.push(Item::Record(r)),
+            Out::Error(msg) => out.items.push(Item::Rejected {
+                line: number,
+                complete,
+                msg,
+            }),
+        }
+    }
+
+    fn end_chunk(&mut self, out: &mut Chunk) {
+        out.skipped = self.st.skipped;
+        out.state = Some(Box::new(ChunkEnd {
+            set: (self.st.set != self.start).then(|| self.st.set.clone()),
+            names: std::mem::take(&mut self.st.names),
+            foreign: self.st.foreign,
+        }));
+    }
+}
+
+/// Take a chunk a worker parsed, in file order: when the settings before it are those the
+/// workers assumed, adopt what it ended with; else (a header line in an earlier chunk changed
+/// them) parse it again here with the real ones.
+fn reconcile(st: &mut State, start: &Settings, filter: Option<&IdFilter>, p: &mut Chunk) {
+    let end = p.state.take().and_then(|b| b.downcast::<ChunkEnd>().ok());
+    if let Some(end) = end {
+        if st.set == *start {
+            if let Some(set) = end.set {
+                st.set = set;
+            }
+            st.names.extend(end.names);
+            st.foreign += end.foreign;
+            return;
+        }
+    }
+    p.items.clear();
+    p.skipped = 0;
+    p.pre = Prefiltered::default();
+    let raw = std::mem::take(&mut p.raw);
+    let (items, pre) = (&mut p.items, &mut p.pre);
+    parallel::for_each_line(&raw, p.last, |text, number, complete| match text {
+        Some(text) => match st.line(text, filter, pre) {
+            Out::Nothing => {}
+            Out::Record(r) => items.push(Item::Record(r)),
+            Out::Error(msg) => items.push(Item::Rejected {
+                line: number,
+                complete,
+                msg,
+            }),
+        },
+        None => items.push(Item::Overlong(number)),
+    });
+}
+
+impl State {
+    fn new(set: Settings) -> State {
+        State {
+            set,
+            names: HashMap::new(),
+            chans: Channels::default(),
+            skipped: 0,
+            foreign: 0,
+            events: false,
         }
     }
 }
 
-impl State {
+impl Settings {
     fn reference(&self) -> u64 {
         self.block_date.or(self.header_date).unwrap_or(0)
+    }
+}
+
+impl State {
+    /// Read one line (without its line ending). Frames the id `filter` does not want are
+    /// noted in `pre` and skipped.
+    fn line(&mut self, text: &[u8], filter: Option<&IdFilter>, pre: &mut Prefiltered) -> Out {
+        // The common classic data frame line by bytes, up to its kind field.
+        let head = fast_head(text, self.set.base);
+        let t = match &head {
+            Some(h) => h.t,
+            None => {
+                let mut toks: [&[u8]; 100] = [b""; 100];
+                let (n, i) = split_tokens(text, 0, &mut toks, 0, 1);
+                if n == 0 {
+                    return Out::Nothing;
+                }
+                match event_time(toks[0]) {
+                    None => {
+                        let (n, _) = split_tokens(text, i, &mut toks, n, 100);
+                        return match self.header(&toks[..n]) {
+                            Ok(()) => Out::Nothing,
+                            Err(msg) => Out::Error(msg),
+                        };
+                    }
+                    Some(None) => {
+                        self.events = true;
+                        return Out::Error(RANGE.into());
+                    }
+                    Some(Some(t)) => t,
+                }
+            }
+        };
+        self.events = true;
+        let set = &mut self.set;
+        let t = if set.relative {
+            match set.last_event.checked_add(t) {
+                Some(sum) => {
+                    set.last_event = sum;
+                    sum
+                }
+                None => return Out::Error(RANGE.into()),
+            }
+        } else {
+            t
+        };
+        if let Some(h) = head
+            && let Ok(t_ns) = u64::try_from((set.reference() as i128 + t as i128).max(0))
+        {
+            if let Some(f) = filter
+                && !f.wants(h.id, h.ext)
+            {
+                pre.saw(t_ns, true);
+                return Out::Nothing;
+            }
+            if let Some(frame) = fast_data(text, h.rest, set.base, h.id, h.ext) {
+                if filter.is_some() {
+                    pre.saw(t_ns, false);
+                }
+                let mut buf = itoa(h.ch);
+                return Out::Record(Record {
+                    t_ns,
+                    channel: self.chans.get(buf.as_str_mut()),
+                    frame,
+                    dir: Some(h.dir),
+                });
+            }
+        }
+        self.event(text, t, filter, pre)
+    }
+
+    /// An event line at event time `t` (relative times already added up), token by token.
+    fn event(&mut self, text: &[u8], t: i64, filter: Option<&IdFilter>, pre: &mut Prefiltered) -> Out {
+        let mut toks: [&[u8]; 100] = [b""; 100];
+        // The first five tokens (time, channel, id, direction, kind) first: enough to skip
+        // a frame the id filter does not want before the rest of the line is split.
+        let (n, i) = split_tokens(text, 0, &mut toks, 0, 5);
+        let t_ns = u64::try_from((self.set.reference() as i128 + t as i128).max(0));
+        if let Some(f) = filter
+            && let Some((id, ext)) = frame_id(&toks[..n], self.set.base)
+            && let Ok(t_ns) = t_ns
+            && !f.wants(id, ext)
+        {
+            pre.saw(t_ns, true);
+            return Out::Nothing;
+        }
+        let (n, _) = split_tokens(text, i, &mut toks, n, 100);
+        match parse_event(&toks[..n], self.set.base) {
+            Ok(Event::Other) => {
+                self.skipped += 1;
+                Out::Nothing
+            }
+            Ok(Event::Frame { ch, frame, dir }) => {
+                let Ok(t_ns) = t_ns else {
+                    return Out::Error(RANGE.into());
+                };
+                // Lines the id check above leaves to the full parse (error frames).
+                if let Some(f) = filter {
+                    let wanted = f.wants(frame.id, frame.extended);
+                    pre.saw(t_ns, !wanted);
+                    if !wanted {
+                        return Out::Nothing;
+                    }
+                }
+                let mut buf = itoa(ch);
+                Out::Record(Record {
+                    t_ns,
+                    channel: self.chans.get(buf.as_str_mut()),
+                    frame,
+                    dir,
+                })
+            }
+            Err(msg) => Out::Error(msg),
+        }
     }
 
     /// Handle a line that does not start with a time. Returns an error message for a header
@@ -493,10 +804,11 @@ impl State {
             self.skipped += 1;
             return Ok(());
         }
+        let set = &mut self.set;
         if first.eq_ignore_ascii_case(b"date") {
             self.skipped += 1;
-            self.header_date = parse_date(&toks[1..]);
-            return match self.header_date {
+            set.header_date = parse_date(&toks[1..]);
+            return match set.header_date {
                 Some(_) => Ok(()),
                 None => Err("unreadable `date` line (expected e.g. `date Mon Jan 01 12:00:00.000 2024`); times are read as relative".into()),
             };
@@ -504,8 +816,8 @@ impl State {
         if first.eq_ignore_ascii_case(b"base") {
             self.skipped += 1;
             match toks.get(1).map(|t| t.to_ascii_lowercase()) {
-                Some(b) if b == b"hex" => self.base = Base::Hex,
-                Some(b) if b == b"dec" => self.base = Base::Dec,
+                Some(b) if b == b"hex" => set.base = Base::Hex,
+                Some(b) if b == b"dec" => set.base = Base::Dec,
                 _ => return Err("`base` must be followed by `hex` or `dec`".into()),
             }
             if let Some(k) = toks
@@ -513,8 +825,8 @@ impl State {
                 .position(|t| t.eq_ignore_ascii_case(b"timestamps"))
             {
                 match toks.get(k + 1).map(|t| t.to_ascii_lowercase()) {
-                    Some(t) if t == b"absolute" => self.relative = false,
-                    Some(t) if t == b"relative" => self.relative = true,
+                    Some(t) if t == b"absolute" => set.relative = false,
+                    Some(t) if t == b"relative" => set.relative = true,
                     _ => {
                         return Err(
                             "`timestamps` must be followed by `absolute` or `relative`".into()
@@ -531,9 +843,9 @@ impl State {
         {
             self.skipped += 1;
             if toks.len() > 2 {
-                self.block_date = parse_date(&toks[2..]).or(self.block_date);
+                set.block_date = parse_date(&toks[2..]).or(set.block_date);
             }
-            self.last_event = 0;
+            set.last_event = 0;
             return Ok(());
         }
         // `End TriggerBlock`, `[no] internal events logged`, anything else.
@@ -555,6 +867,15 @@ impl Iterator for Reader {
     type Item = std::result::Result<Record, LineError>;
 
     fn next(&mut self) -> Option<Self::Item> {
+        if self.par.is_some() {
+            return self.next_split();
+        }
+        if self.threads > 1 && self.st.events && !self.par_tried {
+            self.maybe_split();
+            if self.par.is_some() {
+                return self.next_split();
+            }
+        }
         loop {
             let line = match self.src.next_line()? {
                 Ok(l) => l,
@@ -564,81 +885,211 @@ impl Iterator for Reader {
             if line.overlong {
                 return Some(Err(self.src.overlong(number)));
             }
-            let mut toks: [&[u8]; 100] = [b""; 100];
-            let text = line.text;
-            // The first five tokens (time, channel, id, direction, kind) first: enough to skip
-            // a frame the id filter does not want before the rest of the line is split.
-            let (mut n, i) = split_tokens(text, 0, &mut toks, 0, 5);
-            if n == 0 {
-                continue;
-            }
-            let Some(t) = event_time(toks[0]) else {
-                (n, _) = split_tokens(text, i, &mut toks, n, 100);
-                let toks = &toks[..n];
-                let r = self.st.header(toks);
-                if let Err(msg) = r {
-                    let e = self.src.error(number, complete, msg);
-                    return Some(Err(e));
-                }
-                continue;
-            };
-            const RANGE: &str = "timestamp out of range";
-            let Some(t) = t else {
-                return Some(Err(self.src.error(number, complete, RANGE)));
-            };
-            let st = &mut self.st;
-            let t = if st.relative {
-                match st.last_event.checked_add(t) {
-                    Some(sum) => {
-                        st.last_event = sum;
-                        sum
-                    }
-                    None => return Some(Err(self.src.error(number, complete, RANGE))),
-                }
-            } else {
-                t
-            };
-            if let Some(f) = &self.filter
-                && let Some((id, ext)) = frame_id(&toks[..n], st.base)
-                && let Ok(t_ns) = u64::try_from((st.reference() as i128 + t as i128).max(0))
-                && !f.wants(id, ext)
-            {
-                self.pre.saw(t_ns, true);
-                continue;
-            }
-            (n, _) = split_tokens(text, i, &mut toks, n, 100);
-            let toks = &toks[..n];
-            match parse_event(toks, st.base) {
-                Ok(Event::Other) => {
-                    st.skipped += 1;
-                    continue;
-                }
-                Ok(Event::Frame { ch, frame, dir }) => {
-                    let mut buf = itoa(ch);
-                    let channel = st.chans.get(buf.as_str_mut());
-                    let Ok(t_ns) = u64::try_from((st.reference() as i128 + t as i128).max(0))
-                    else {
-                        return Some(Err(self.src.error(number, complete, RANGE)));
-                    };
-                    // Lines the id check above leaves to the full parse (error frames).
-                    if let Some(f) = &self.filter {
-                        let wanted = f.wants(frame.id, frame.extended);
-                        self.pre.saw(t_ns, !wanted);
-                        if !wanted {
-                            continue;
-                        }
-                    }
-                    return Some(Ok(Record {
-                        t_ns,
-                        channel,
-                        frame,
-                        dir,
-                    }));
-                }
-                Err(msg) => return Some(Err(self.src.error(number, complete, msg))),
+            match self.st.line(line.text, self.filter.as_ref(), &mut self.pre) {
+                Out::Nothing => continue,
+                Out::Record(r) => return Some(Ok(r)),
+                Out::Error(msg) => return Some(Err(self.src.error(number, complete, msg))),
             }
         }
     }
+}
+
+/// The fields of a classic data frame line up to its kind (`<t> <ch> <id>[x] Rx|Tx d`), read
+/// by [`fast_head`].
+struct Head {
+    t: i64,
+    ch: u32,
+    id: u32,
+    ext: bool,
+    dir: Direction,
+    /// Where the line goes on after the kind field.
+    rest: usize,
+}
+
+fn ws(c: u8) -> bool {
+    c.is_ascii_whitespace()
+}
+
+/// The common case of a frame line by bytes, without splitting it into tokens: a classic
+/// data frame `<SECONDS.FRACTION> <ch> <id>[x] Rx|Tx d`, each field as [`parse_event`] would
+/// accept it, and an id in range. `None` for every other line (and for unusual spellings of
+/// these fields): the caller then reads it token by token. Tokens end at ASCII whitespace, as
+/// [`split_tokens`] cuts them.
+fn fast_head(text: &[u8], base: Base) -> Option<Head> {
+    let n = text.len();
+    let mut i = 0;
+    while i < n && ws(text[i]) {
+        i += 1;
+    }
+    let digit = |i: usize| {
+        text.get(i)
+            .map(|c| c.wrapping_sub(b'0'))
+            .filter(|&d| d < 10)
+    };
+    // The time.
+    let s0 = i;
+    let mut secs: u64 = 0;
+    while let Some(d) = digit(i) {
+        secs = secs * 10 + u64::from(d);
+        i += 1;
+        if i - s0 > 11 {
+            return None;
+        }
+    }
+    if i == s0 || text.get(i) != Some(&b'.') {
+        return None;
+    }
+    i += 1;
+    let f0 = i;
+    let mut ns: u64 = 0;
+    while let Some(d) = digit(i) {
+        if i - f0 < 9 {
+            ns = ns * 10 + u64::from(d);
+        }
+        i += 1;
+    }
+    let fd = i - f0;
+    if fd == 0 || i == n || !ws(text[i]) {
+        return None;
+    }
+    let t = secs
+        .checked_mul(1_000_000_000)?
+        .checked_add(ns * POW10[9 - fd.min(9)])?;
+    let t = i64::try_from(t).ok()?;
+    // The channel.
+    while i < n && ws(text[i]) {
+        i += 1;
+    }
+    let c0 = i;
+    let mut ch: u32 = 0;
+    while let Some(d) = digit(i) {
+        ch = ch * 10 + u32::from(d);
+        i += 1;
+        if i - c0 > 9 {
+            return None;
+        }
+    }
+    if i == c0 || i == n || !ws(text[i]) {
+        return None;
+    }
+    // The id.
+    while i < n && ws(text[i]) {
+        i += 1;
+    }
+    let d0 = i;
+    let mut id: u32 = 0;
+    match base {
+        Base::Hex => {
+            while let Some(v) = text.get(i).and_then(|&c| nibble(c)) {
+                id = (id << 4) | u32::from(v);
+                i += 1;
+                if i - d0 > 8 {
+                    return None;
+                }
+            }
+        }
+        Base::Dec => {
+            while let Some(d) = digit(i) {
+                id = id * 10 + u32::from(d);
+                i += 1;
+                if i - d0 > 9 {
+                    return None;
+                }
+            }
+        }
+    }
+    if i == d0 {
+        return None;
+    }
+    let ext = matches!(text.get(i), Some(b'x' | b'X'));
+    i += usize::from(ext);
+    if id > if ext { 0x1FFF_FFFF } else { 0x7FF } || i == n || !ws(text[i]) {
+        return None;
+    }
+    // The direction and the kind.
+    while i < n && ws(text[i]) {
+        i += 1;
+    }
+    let dir = match text.get(i..i + 2)? {
+        b"Rx" | b"rx" | b"RX" => Direction::Rx,
+        b"Tx" | b"tx" | b"TX" => Direction::Tx,
+        _ => return None,
+    };
+    i += 2;
+    if i == n || !ws(text[i]) {
+        return None;
+    }
+    while i < n && ws(text[i]) {
+        i += 1;
+    }
+    if !matches!(text.get(i), Some(b'd' | b'D')) || text.get(i + 1).is_some_and(|&c| !ws(c)) {
+        return None;
+    }
+    Some(Head {
+        t,
+        ch,
+        id,
+        ext,
+        dir,
+        rest: i + 1,
+    })
+}
+
+/// The DLC and data bytes of a classic data frame line from `i` (after the kind field), as
+/// [`parse_event`] reads them; `None` for anything else (then the caller's token-by-token
+/// parse gives the line's error).
+fn fast_data(text: &[u8], mut i: usize, base: Base, id: u32, ext: bool) -> Option<Frame> {
+    let n = text.len();
+    // One token of at most `max_len` digits of `base`, value at most `max`.
+    let token = |i: &mut usize, max_len: usize, max: u32| -> Option<u32> {
+        while *i < n && ws(text[*i]) {
+            *i += 1;
+        }
+        let t0 = *i;
+        let mut v: u32 = 0;
+        while *i < n && !ws(text[*i]) {
+            if *i - t0 == max_len {
+                return None;
+            }
+            let c = text[*i];
+            v = match base {
+                Base::Hex => (v << 4) | u32::from(nibble(c)?),
+                Base::Dec => v * 10 + u32::from(c.wrapping_sub(b'0')).min(10),
+            };
+            if v > 0xFFFF {
+                return None;
+            }
+            *i += 1;
+        }
+        if base == Base::Dec && !text[t0..*i].iter().all(u8::is_ascii_digit) {
+            return None;
+        }
+        (*i > t0 && v <= max).then_some(v)
+    };
+    let dlc = token(&mut i, 2, 15)? as u8;
+    let mut f = Frame {
+        id,
+        extended: ext,
+        len: dlc.min(8),
+        raw_dlc: (dlc > 8).then_some(dlc),
+        ..Frame::default()
+    };
+    for k in 0..f.len as usize {
+        f.payload[k] = token(&mut i, 3, 255)? as u8;
+    }
+    // What follows the data: nothing, or a tail that is not one more data byte.
+    while i < n && ws(text[i]) {
+        i += 1;
+    }
+    let t0 = i;
+    while i < n && !ws(text[i]) {
+        i += 1;
+    }
+    let extra = &text[t0..i];
+    if !extra.is_empty() && extra.len() <= 3 && num(extra, base, 255).is_some() {
+        return None;
+    }
+    Some(f)
 }
 
 /// Split `text` from byte `i` into whitespace-separated tokens, stored from `toks[n]` on until
@@ -716,16 +1167,23 @@ impl super::FrameReader for Reader {
         self.filter = Some(filter);
     }
     fn prefiltered(&self) -> Prefiltered {
-        self.pre
+        let mut p = self.pre;
+        if let Some(par) = &self.par {
+            parallel::merge(&mut p, &par.prefiltered());
+        }
+        p
+    }
+    fn set_threads(&mut self, n: usize) {
+        Reader::set_threads(self, n);
     }
     fn bytes_read(&self) -> u64 {
-        self.src.bytes_read()
+        self.src.bytes_read() + self.par.as_ref().map_or(0, ChunkedReader::bytes)
     }
     fn total_bytes(&self) -> Option<u64> {
         self.src.total_bytes()
     }
     fn skipped_lines(&self) -> u64 {
-        self.st.skipped
+        self.st.skipped + self.par.as_ref().map_or(0, ChunkedReader::skipped)
     }
     fn unrecognised_lines(&self) -> u64 {
         self.st.foreign

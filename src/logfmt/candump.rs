@@ -62,7 +62,7 @@ pub struct Parsed<'a> {
 // Shared small parsers (also used by the ASC reader).
 
 /// The value of each byte as a hex digit, 0xFF for a byte that is not one.
-const HEX_DIGIT: [u8; 256] = {
+pub(crate) const HEX_DIGIT: [u8; 256] = {
     let mut t = [0xFFu8; 256];
     let mut i = 0;
     while i < 10 {
@@ -92,7 +92,7 @@ pub(crate) fn nibble(c: u8) -> Option<u8> {
 }
 
 /// Powers of ten up to 10^9.
-const POW10: [u64; 10] = [
+pub(crate) const POW10: [u64; 10] = [
     1,
     10,
     100,

@@ -15,6 +15,7 @@
 use super::input::Prefiltered;
 use super::lines::MAX_LINE;
 use crate::frame::Record;
+use std::any::Any;
 use std::io::{self, BufRead, Read};
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 
@@ -47,12 +48,23 @@ pub(crate) struct Parsed {
     pub pre: Prefiltered,
     /// The read failed after this chunk: the reader reports it once, then ends.
     pub read_error: Option<io::Error>,
+    /// The chunk's bytes (lines cut as [`for_each_line`] cuts them), for a reader that has to
+    /// parse it again on its own thread (an ASC header line earlier changed how it reads).
+    pub raw: Vec<u8>,
+    /// The chunk is the last one: its last line may lack a newline.
+    pub last: bool,
+    /// What the format's parser notes at the end of a chunk ([`ChunkParser::end_chunk`]).
+    pub state: Option<Box<dyn Any + Send>>,
 }
 
 /// The per-line work of a format, done in the workers: parse one line (without its line
 /// ending) and push what it gave.
 pub(crate) trait ChunkParser: Send + 'static {
     fn line(&mut self, text: &[u8], number: u64, complete: bool, out: &mut Parsed);
+    /// Called before the first line of each chunk.
+    fn begin_chunk(&mut self) {}
+    /// Called after the last line of each chunk (e.g. to note the state it ended in).
+    fn end_chunk(&mut self, _out: &mut Parsed) {}
 }
 
 /// The bytes the reading thread hands to a worker.
@@ -154,6 +166,13 @@ impl ChunkedReader {
 
     /// The next item in file order; `None` at the end.
     pub fn next_item(&mut self) -> Option<Next> {
+        self.next_item_with(&mut |_| {})
+    }
+
+    /// [`next_item`](Self::next_item), with `fix` run on each chunk as it is taken (in file
+    /// order, before its items and counts are used): the place to check or redo what a worker
+    /// assumed about the state at the chunk's start.
+    pub fn next_item_with(&mut self, fix: &mut dyn FnMut(&mut Parsed)) -> Option<Next> {
         loop {
             if let Some(item) = self.current.next() {
                 let base = self.lines_before - self.current_lines;
@@ -178,12 +197,13 @@ impl ChunkedReader {
             if self.done {
                 return None;
             }
-            let Ok(p) = self.results[self.next].recv() else {
+            let Ok(mut p) = self.results[self.next].recv() else {
                 // The reading thread ended: the input is done.
                 self.done = true;
                 return None;
             };
             self.next = (self.next + 1) % self.results.len();
+            fix(&mut p);
             self.lines_before += p.lines;
             self.current_lines = p.lines;
             self.bytes += p.bytes;
@@ -293,7 +313,34 @@ fn read_up_to(r: &mut dyn BufRead, buf: &mut Vec<u8>, limit: usize) -> (usize, O
     (got, None)
 }
 
-/// Cut a chunk into lines (as [`super::lines::LineSource`] does) and parse them.
+/// Cut a chunk into lines as [`super::lines::LineSource`] does: `f(Some(text), number,
+/// complete)` for each line within [`MAX_LINE`] (text without its line ending, number 1-based
+/// within the chunk), `f(None, number, complete)` for a longer one. Returns the number of
+/// lines. `last`: the chunk ends the input, so its last line may lack a newline.
+pub(crate) fn for_each_line(data: &[u8], last: bool, mut f: impl FnMut(Option<&[u8]>, u64, bool)) -> u64 {
+    let mut lines = 0;
+    let mut at = 0;
+    while at < data.len() {
+        let (end, next, complete) = match memchr::memchr(b'\n', &data[at..]) {
+            Some(q) => (at + q, at + q + 1, true),
+            None => (data.len(), data.len(), !last),
+        };
+        lines += 1;
+        if end - at > MAX_LINE {
+            f(None, lines, complete);
+        } else {
+            let mut text = &data[at..end];
+            if let Some(t) = text.strip_suffix(b"\r") {
+                text = t;
+            }
+            f(Some(text), lines, complete);
+        }
+        at = next;
+    }
+    lines
+}
+
+/// Cut a chunk into lines ([`for_each_line`]) and parse them.
 fn parse_chunk(p: &mut impl ChunkParser, raw: Raw) -> Parsed {
     let mut out = Parsed {
         items: Vec::new(),
@@ -302,25 +349,16 @@ fn parse_chunk(p: &mut impl ChunkParser, raw: Raw) -> Parsed {
         skipped: 0,
         pre: Prefiltered::default(),
         read_error: raw.read_error,
+        raw: Vec::new(),
+        last: raw.last,
+        state: None,
     };
-    let data = &raw.data[..];
-    let mut at = 0;
-    while at < data.len() {
-        let (end, next, complete) = match memchr::memchr(b'\n', &data[at..]) {
-            Some(q) => (at + q, at + q + 1, true),
-            None => (data.len(), data.len(), !raw.last),
-        };
-        out.lines += 1;
-        if end - at > MAX_LINE {
-            out.items.push(Item::Overlong(out.lines));
-        } else {
-            let mut text = &data[at..end];
-            if let Some(t) = text.strip_suffix(b"\r") {
-                text = t;
-            }
-            p.line(text, out.lines, complete, &mut out);
-        }
-        at = next;
-    }
+    p.begin_chunk();
+    out.lines = for_each_line(&raw.data, raw.last, |text, number, complete| match text {
+        Some(text) => p.line(text, number, complete, &mut out),
+        None => out.items.push(Item::Overlong(number)),
+    });
+    p.end_chunk(&mut out);
+    out.raw = raw.data;
     out
 }
