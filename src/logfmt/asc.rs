@@ -461,6 +461,9 @@ struct State {
     foreign: u64,
     /// A line starting with a time (an event) has been read.
     events: bool,
+    /// Read classic frame lines by bytes first ([`fast_head`]); false only in tests that
+    /// check it against the token-by-token parse.
+    fast: bool,
 }
 
 /// What one line gave.
@@ -659,6 +662,7 @@ impl State {
             skipped: 0,
             foreign: 0,
             events: false,
+            fast: true,
         }
     }
 }
@@ -674,7 +678,11 @@ impl State {
     /// noted in `pre` and skipped.
     fn line(&mut self, text: &[u8], filter: Option<&IdFilter>, pre: &mut Prefiltered) -> Out {
         // The common classic data frame line by bytes, up to its kind field.
-        let head = fast_head(text, self.set.base);
+        let head = if self.fast {
+            fast_head(text, self.set.base)
+        } else {
+            None
+        };
         let t = match &head {
             Some(h) => h.t,
             None => {
@@ -1556,6 +1564,67 @@ mod tests {
             ev("1.0 CANFD 1 Rx 123 1 0 9 12 00", Base::Hex).unwrap_err(),
             "DataLength 12 needs 12 data bytes, found 1"
         );
+    }
+
+    /// The byte-level fast path reads every line as the token-by-token parse does: the same
+    /// records, errors, skipped-frame notes and counts, for lines built from the fields of a
+    /// classic frame line with odd spellings, whitespace and tails mixed in.
+    #[test]
+    fn fast_path_reads_what_the_token_parse_reads() {
+        use proptest::prelude::*;
+        let field = |opts: &'static [&'static str]| proptest::sample::select(opts);
+        let line = (
+            field(&["", " ", "   ", "\t", " \x0c"]),
+            field(&["0.000000", "1.5", "12.0000000001", "-1.0", "99999999999.9", "184467440737.0", "1.", ".5", "1.0x", "3"]),
+            field(&[" ", "  ", "\t", "\x0b"]),
+            field(&["1", "2", "0", "12345678901", "CANFD", "x1"]),
+            field(&[" ", "  "]),
+            field(&["123", "7FF", "800", "1FFFFFFFx", "20000000x", "0000000123", "12x", "ErrorFrame", "1g", "291", "", "Statistic:"]),
+            field(&[" ", "   "]),
+            field(&["Rx", "Tx", "rx", "TX", "TxRq", "Rxx", "R"]),
+            field(&[" ", "  "]),
+            field(&["d", "D", "r", "dd", "x"]),
+            field(&[" 8 01 02 03 04 05 06 07 08", " 3 1 2 255", " 2 0F F0", " 2 0F", " 2 0F F0 01", " 0", " F 01 02 03 04 05 06 07 08", " 08 01 02 03 04 05 06 07 08", " 1 0G", " 1 001", " 1 1FF", "", " G", " 1 01\x0c02", " 16 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16"]),
+            field(&["", "   Length = 273910 BitCount = 141 ID = 418119424x", " 11", " 1234", "\r", " \x0c 01"]),
+        )
+            .prop_map(|t| {
+                format!(
+                    "{}{}{}{}{}{}{}{}{}{}{}{}",
+                    t.0, t.1, t.2, t.3, t.4, t.5, t.6, t.7, t.8, t.9, t.10, t.11
+                )
+            });
+        let mut filter = IdFilter::new(u32::MAX);
+        filter.allow(0x123, false);
+        filter.allow(0x1FFF_FFFF, true);
+        let config = ProptestConfig {
+            cases: 2000,
+            ..ProptestConfig::default()
+        };
+        proptest!(config, |(lines in proptest::collection::vec(line, 1..20), dec in any::<bool>(), filtered in any::<bool>())| {
+            let set = Settings {
+                base: if dec { Base::Dec } else { Base::Hex },
+                relative: false,
+                header_date: Some(1_700_000_000_000_000_000),
+                block_date: None,
+                last_event: 0,
+            };
+            let f = filtered.then_some(&filter);
+            let (mut fast, mut slow) = (State::new(set.clone()), State::new(set));
+            slow.fast = false;
+            let (mut pf, mut ps) = (Prefiltered::default(), Prefiltered::default());
+            let show = |o: Out| match o {
+                Out::Nothing => "nothing".to_string(),
+                Out::Record(r) => format!("{r:?}"),
+                Out::Error(m) => m,
+            };
+            for l in &lines {
+                let a = show(fast.line(l.as_bytes(), f, &mut pf));
+                let b = show(slow.line(l.as_bytes(), f, &mut ps));
+                prop_assert_eq!(a, b, "{:?}", l);
+            }
+            prop_assert_eq!(pf, ps);
+            prop_assert_eq!((fast.skipped, fast.foreign), (slow.skipped, slow.foreign));
+        });
     }
 
     #[test]
