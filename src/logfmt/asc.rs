@@ -1600,10 +1600,10 @@ mod tests {
             cases: 2000,
             ..ProptestConfig::default()
         };
-        proptest!(config, |(lines in proptest::collection::vec(line, 1..20), dec in any::<bool>(), filtered in any::<bool>())| {
+        proptest!(config, |(lines in proptest::collection::vec(line, 1..20), dec in any::<bool>(), relative in any::<bool>(), filtered in any::<bool>())| {
             let set = Settings {
                 base: if dec { Base::Dec } else { Base::Hex },
-                relative: false,
+                relative,
                 header_date: Some(1_700_000_000_000_000_000),
                 block_date: None,
                 last_event: 0,
