@@ -60,12 +60,19 @@ t_py=$(best 1 "$PY" "$root/bench/decode_cantools.py" "$log" "$dbc" "$work/theirs
 t_l2a=$(best "$RUNS" log2asc -I "$log" -O /dev/null can0)
 
 # The same frames as ASC and BLF.
+# ASC is parsed on two threads too (--jobs 2, logfmt/parallel.rs): timed with --jobs 1 as well,
+# and the outputs must be byte-identical.
 declare -A T_OURS T_PY
+t_asc_one="0 0"
 for fmt in ${FORMATS:-asc blf}; do
     case $fmt in asc | blf) ;; *) continue ;; esac
     f="$work/bench.$fmt"
     "$bin" convert "$log" "$f"
-    T_OURS[$fmt]=$(best "$RUNS" "$bin" decode "$f" --dbc "$dbc" "${sig_args[@]}" -o "$work/ours.$fmt.csv" -q)
+    T_OURS[$fmt]=$(best "$RUNS" "$bin" decode "$f" --dbc "$dbc" "${sig_args[@]}" -o "$work/ours.$fmt.csv" --jobs 2 -q)
+    if [ "$fmt" = asc ]; then
+        t_asc_one=$(best "$RUNS" "$bin" decode "$f" --dbc "$dbc" "${sig_args[@]}" -o "$work/ours1.$fmt.csv" --jobs 1 -q)
+        cmp "$work/ours1.$fmt.csv" "$work/ours.$fmt.csv" || { echo "ASC: --jobs 1 and --jobs 2 outputs differ" >&2; exit 1; }
+    fi
     T_PY[$fmt]=$(best 1 "$PY" "$root/bench/decode_cantools.py" "$f" "$dbc" "$work/theirs.$fmt.csv" "${sigs[@]}")
     printf '%s: ' "$fmt"
     "$PY" "$root/bench/compare_csv.py" --offsets "$work/ours.$fmt.csv" "$work/theirs.$fmt.csv"
@@ -81,7 +88,7 @@ codec_py=$("$PY" "$root/bench/codec_cantools.py" "$dbc" "$log" 200000)
 
 size=$(stat -c %s "$log")
 "$PY" - "$N" "$size" "$t_ours" "$t_py" "$t_long" "$t_ctd" "$codec_ours" "$codec_py" "$t_l2a" \
-    "${T_OURS[asc]:-0 0}" "${T_PY[asc]:-0 0}" "${T_OURS[blf]:-0 0}" "${T_PY[blf]:-0 0}" "$t_one" <<'PYEOF'
+    "${T_OURS[asc]:-0 0}" "${T_PY[asc]:-0 0}" "${T_OURS[blf]:-0 0}" "${T_PY[blf]:-0 0}" "$t_one" "$t_asc_one" <<'PYEOF'
 import sys
 a = sys.argv[1:]
 n, size = int(a[0]), int(a[1])
@@ -89,7 +96,7 @@ t = lambda s: tuple(int(x) for x in s.split())  # (wall ns, cpu ns)
 ours, py, long_, ctd = t(a[2]), t(a[3]), t(a[4]), t(a[5])
 kv = lambda s: dict(p.split("=") for p in s.split())
 co, cp = kv(a[6]), kv(a[7])
-l2a, asc_o, asc_p, blf_o, blf_p, one = (t(x) for x in a[8:14])
+l2a, asc_o, asc_p, blf_o, blf_p, one, asc_one = (t(x) for x in a[8:15])
 print(f"\ndecode throughput: {n} frames ({size / 1e6:.1f} MB candump log), 30-message DBC")
 print(f"{'':46}{'wall [s]':>9}{'frames/s':>13}{'ratio':>8}{'cpu [s]':>9}{'ratio':>8}")
 def row(name, x, base):
@@ -102,7 +109,8 @@ row("  python-can + cantools + csv (script)", py, ours)
 row("  log2asc (can-utils, candump -> ASC)", l2a, ours)
 if asc_o[0]:
     print("3 signals -> wide CSV, the same frames as Vector ASC")
-    row("  canekf decode", asc_o, asc_o)
+    row("  canekf decode --jobs 2 (two threads)", asc_o, asc_o)
+    row("  canekf decode --jobs 1 (one thread)", asc_one, asc_o)
     row("  python-can ASCReader + cantools (script)", asc_p, asc_o)
 if blf_o[0]:
     print("3 signals -> wide CSV, the same frames as Vector BLF")
@@ -120,7 +128,7 @@ r = lambda p, o, k: p[k] / max(o[k], 1)
 print("\nratios (peer / canekf, same run; wall time, and CPU time in brackets):")
 print(f"  candump: python-can + cantools {r(py, ours, 0):6.1f}x ({r(py, ours, 1):.1f}x)   --jobs 1: {r(py, one, 0):.1f}x ({r(py, one, 1):.1f}x)   (target >= 100x)")
 if asc_o[0]:
-    print(f"  ASC:     python-can + cantools {r(asc_p, asc_o, 0):6.1f}x ({r(asc_p, asc_o, 1):.1f}x)   (target >= 50x)")
+    print(f"  ASC:     python-can + cantools {r(asc_p, asc_o, 0):6.1f}x ({r(asc_p, asc_o, 1):.1f}x)   --jobs 1: {r(asc_p, asc_one, 0):.1f}x ({r(asc_p, asc_one, 1):.1f}x)   (target >= 50x)")
 if blf_o[0]:
     print(f"  BLF:     python-can + cantools {r(blf_p, blf_o, 0):6.1f}x ({r(blf_p, blf_o, 1):.1f}x)")
 print(f"  candump: can-utils log2asc      {r(l2a, ours, 0):6.1f}x ({r(l2a, ours, 1):.1f}x)   --jobs 1: {r(l2a, one, 0):.1f}x ({r(l2a, one, 1):.1f}x)   (target >= 10x)")

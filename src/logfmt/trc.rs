@@ -556,6 +556,47 @@ pub fn parse_v2(toks: &[&[u8]], cols: &[u8]) -> std::result::Result<Event, Strin
     })
 }
 
+/// Split `text` from byte `i` into whitespace-separated tokens, stored from `toks[n]` on until
+/// `toks` holds `limit`; returns the new count and where the split stopped.
+fn split_tokens<'a>(
+    text: &'a [u8],
+    mut i: usize,
+    toks: &mut [&'a [u8]; 100],
+    mut n: usize,
+    limit: usize,
+) -> (usize, usize) {
+    while i < text.len() && n < limit {
+        while i < text.len() && text[i].is_ascii_whitespace() {
+            i += 1;
+        }
+        let start = i;
+        while i < text.len() && !text[i].is_ascii_whitespace() {
+            i += 1;
+        }
+        if i > start {
+            toks[n] = &text[start..i];
+            n += 1;
+        }
+    }
+    (n, i)
+}
+
+/// The time of a 2.x frame line (`DT`, `FD`, `FB`, `FE`, `BI`, `RR`) with a readable time
+/// offset and id that `filter` does not want: such a line is skipped before the rest of it is
+/// parsed. `None` for every other line.
+fn v2_unwanted(toks: &[&[u8]], cols: &[u8], start: u64, filter: &IdFilter) -> Option<u64> {
+    let at = |c: u8| cols.iter().position(|&x| x == c).and_then(|i| toks.get(i));
+    if !matches!(*at(b'T')?, b"DT" | b"FD" | b"FB" | b"FE" | b"BI" | b"RR") {
+        return None;
+    }
+    let offset_ns = parse_ms(at(b'O')?)?;
+    let (id, ext) = parse_id(at(b'I')?).ok()?;
+    if filter.wants(id, ext) {
+        return None;
+    }
+    u64::try_from((i128::from(start) + i128::from(offset_ns)).max(0)).ok()
+}
+
 /// An `ER` line: 2.0 leaves the id and length columns blank, 2.1 writes `-` and the length.
 fn parse_er(
     toks: &[&[u8]],
@@ -760,16 +801,26 @@ impl Iterator for Reader {
                 continue;
             }
             let mut toks: [&[u8]; 100] = [b""; 100];
-            let mut n = 0;
-            for t in text
-                .split(|c| c.is_ascii_whitespace())
-                .filter(|t| !t.is_empty())
+            let (mut n, mut i) = (0, 0);
+            // A 2.x line with an id filter: the columns up to the type, time and id first, and
+            // a frame of an id nobody asked for is skipped before the rest is split.
+            if let (Some(v @ (Version::V2_0 | Version::V2_1)), Some(f)) = (self.version, &self.filter)
             {
-                if n == toks.len() {
-                    return Some(Err(self.src.error(number, complete, "too many columns")));
+                let cols = self.cols.as_deref().unwrap_or(v.default_columns());
+                let need = b"TOI"
+                    .iter()
+                    .filter_map(|c| cols.iter().position(|x| x == c))
+                    .max()
+                    .map_or(0, |m| m + 1);
+                (n, i) = split_tokens(text, 0, &mut toks, 0, need.min(100));
+                if let Some(t_ns) = v2_unwanted(&toks[..n], cols, self.start, f) {
+                    self.pre.saw(t_ns, true);
+                    continue;
                 }
-                toks[n] = t;
-                n += 1;
+            }
+            (n, i) = split_tokens(text, i, &mut toks, n, 100);
+            if i < text.len() && !text[i..].trim_ascii().is_empty() {
+                return Some(Err(self.src.error(number, complete, "too many columns")));
             }
             let toks = &toks[..n];
             let ev = match self.version {
