@@ -221,27 +221,29 @@ fn read_asc(path: &str, threads: usize, chunk: usize, filter: Option<&IdFilter>)
 
 /// A header line of every kind ASC files have (and some broken ones).
 fn asc_header() -> impl Strategy<Value = Vec<u8>> {
-    proptest::sample::select(&[
-        "date Tue Nov 14 22:13:20.001 2023",
-        "date Sam Sep 30 15:06:13.191 2017",
-        "date Tue Nov 14 10:13:20 pm 2023",
-        "date not a date",
-        "base hex  timestamps absolute",
-        "base dec  timestamps absolute",
-        "base hex  timestamps relative",
-        "BASE HEX TIMESTAMPS ABSOLUTE",
-        "base oct timestamps absolute",
-        "base hex timestamps sideways",
-        "internal events logged",
-        "no internal events logged",
-        "// version 9.0.0",
-        "// canekf channel 2 = vcan7",
-        "// canekf channel 3 = can_fd",
-        "Begin Triggerblock Tue Nov 14 22:13:21.500 2023",
-        "Begin TriggerBlock",
-        "End TriggerBlock",
-        "something foreign",
-    ][..])
+    proptest::sample::select(
+        &[
+            "date Tue Nov 14 22:13:20.001 2023",
+            "date Sam Sep 30 15:06:13.191 2017",
+            "date Tue Nov 14 10:13:20 pm 2023",
+            "date not a date",
+            "base hex  timestamps absolute",
+            "base dec  timestamps absolute",
+            "base hex  timestamps relative",
+            "BASE HEX TIMESTAMPS ABSOLUTE",
+            "base oct timestamps absolute",
+            "base hex timestamps sideways",
+            "internal events logged",
+            "no internal events logged",
+            "// version 9.0.0",
+            "// canekf channel 2 = vcan7",
+            "// canekf channel 3 = can_fd",
+            "Begin Triggerblock Tue Nov 14 22:13:21.500 2023",
+            "Begin TriggerBlock",
+            "End TriggerBlock",
+            "something foreign",
+        ][..],
+    )
     .prop_map(|s| s.as_bytes().to_vec())
 }
 
@@ -352,7 +354,11 @@ fn asc_decode_on_two_threads_writes_what_one_writes() {
         .arg(&asc_path)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     // Bad lines far into the file, and a second trigger block with the same date.
     let text = std::fs::read_to_string(&asc_path).unwrap();
     let mut bad = String::new();

@@ -20,8 +20,8 @@
 
 use super::candump::{Channels, FD_LENGTHS, POW10, days_from_civil, nibble, seconds_to_ns};
 use super::input::{IdFilter, Prefiltered};
-use super::parallel::{self, CHUNK, ChunkParser, ChunkedReader, Item, Next, Parsed as Chunk};
 use super::lines::LineSource;
+use super::parallel::{self, CHUNK, ChunkParser, ChunkedReader, Item, Next, Parsed as Chunk};
 use crate::error::{LineError, Result};
 use crate::frame::{Direction, Frame, FrameKind, MAX_DATA, Record};
 use std::collections::HashMap;
@@ -746,7 +746,13 @@ impl State {
     }
 
     /// An event line at event time `t` (relative times already added up), token by token.
-    fn event(&mut self, text: &[u8], t: i64, filter: Option<&IdFilter>, pre: &mut Prefiltered) -> Out {
+    fn event(
+        &mut self,
+        text: &[u8],
+        t: i64,
+        filter: Option<&IdFilter>,
+        pre: &mut Prefiltered,
+    ) -> Out {
         let mut toks: [&[u8]; 100] = [b""; 100];
         // The first five tokens (time, channel, id, direction, kind) first: enough to skip
         // a frame the id filter does not want before the rest of the line is split.
@@ -1575,17 +1581,64 @@ mod tests {
         let field = |opts: &'static [&'static str]| proptest::sample::select(opts);
         let line = (
             field(&["", " ", "   ", "\t", " \x0c"]),
-            field(&["0.000000", "1.5", "12.0000000001", "-1.0", "99999999999.9", "184467440737.0", "1.", ".5", "1.0x", "3"]),
+            field(&[
+                "0.000000",
+                "1.5",
+                "12.0000000001",
+                "-1.0",
+                "99999999999.9",
+                "184467440737.0",
+                "1.",
+                ".5",
+                "1.0x",
+                "3",
+            ]),
             field(&[" ", "  ", "\t", "\x0b"]),
             field(&["1", "2", "0", "12345678901", "CANFD", "x1"]),
             field(&[" ", "  "]),
-            field(&["123", "7FF", "800", "1FFFFFFFx", "20000000x", "0000000123", "12x", "ErrorFrame", "1g", "291", "", "Statistic:"]),
+            field(&[
+                "123",
+                "7FF",
+                "800",
+                "1FFFFFFFx",
+                "20000000x",
+                "0000000123",
+                "12x",
+                "ErrorFrame",
+                "1g",
+                "291",
+                "",
+                "Statistic:",
+            ]),
             field(&[" ", "   "]),
             field(&["Rx", "Tx", "rx", "TX", "TxRq", "Rxx", "R"]),
             field(&[" ", "  "]),
             field(&["d", "D", "r", "dd", "x"]),
-            field(&[" 8 01 02 03 04 05 06 07 08", " 3 1 2 255", " 2 0F F0", " 2 0F", " 2 0F F0 01", " 0", " F 01 02 03 04 05 06 07 08", " 08 01 02 03 04 05 06 07 08", " 1 0G", " 1 001", " 1 1FF", "", " G", " 1 01\x0c02", " 16 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16"]),
-            field(&["", "   Length = 273910 BitCount = 141 ID = 418119424x", " 11", " 1234", "\r", " \x0c 01"]),
+            field(&[
+                " 8 01 02 03 04 05 06 07 08",
+                " 3 1 2 255",
+                " 2 0F F0",
+                " 2 0F",
+                " 2 0F F0 01",
+                " 0",
+                " F 01 02 03 04 05 06 07 08",
+                " 08 01 02 03 04 05 06 07 08",
+                " 1 0G",
+                " 1 001",
+                " 1 1FF",
+                "",
+                " G",
+                " 1 01\x0c02",
+                " 16 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16",
+            ]),
+            field(&[
+                "",
+                "   Length = 273910 BitCount = 141 ID = 418119424x",
+                " 11",
+                " 1234",
+                "\r",
+                " \x0c 01",
+            ]),
         )
             .prop_map(|t| {
                 format!(

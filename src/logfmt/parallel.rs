@@ -317,7 +317,11 @@ fn read_up_to(r: &mut dyn BufRead, buf: &mut Vec<u8>, limit: usize) -> (usize, O
 /// complete)` for each line within [`MAX_LINE`] (text without its line ending, number 1-based
 /// within the chunk), `f(None, number, complete)` for a longer one. Returns the number of
 /// lines. `last`: the chunk ends the input, so its last line may lack a newline.
-pub(crate) fn for_each_line(data: &[u8], last: bool, mut f: impl FnMut(Option<&[u8]>, u64, bool)) -> u64 {
+pub(crate) fn for_each_line(
+    data: &[u8],
+    last: bool,
+    mut f: impl FnMut(Option<&[u8]>, u64, bool),
+) -> u64 {
     let mut lines = 0;
     let mut at = 0;
     while at < data.len() {

@@ -804,7 +804,8 @@ impl Iterator for Reader {
             let (mut n, mut i) = (0, 0);
             // A 2.x line with an id filter: the columns up to the type, time and id first, and
             // a frame of an id nobody asked for is skipped before the rest is split.
-            if let (Some(v @ (Version::V2_0 | Version::V2_1)), Some(f)) = (self.version, &self.filter)
+            if let (Some(v @ (Version::V2_0 | Version::V2_1)), Some(f)) =
+                (self.version, &self.filter)
             {
                 let cols = self.cols.as_deref().unwrap_or(v.default_columns());
                 let need = b"TOI"
