@@ -624,15 +624,15 @@ impl ChunkParser for AscChunks {
 /// them) parse it again here with the real ones.
 fn reconcile(st: &mut State, start: &Settings, filter: Option<&IdFilter>, p: &mut Chunk) {
     let end = p.state.take().and_then(|b| b.downcast::<ChunkEnd>().ok());
-    if let Some(end) = end {
-        if st.set == *start {
-            if let Some(set) = end.set {
-                st.set = set;
-            }
-            st.names.extend(end.names);
-            st.foreign += end.foreign;
-            return;
+    if let Some(end) = end
+        && st.set == *start
+    {
+        if let Some(set) = end.set {
+            st.set = set;
         }
+        st.names.extend(end.names);
+        st.foreign += end.foreign;
+        return;
     }
     p.items.clear();
     p.skipped = 0;
