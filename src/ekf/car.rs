@@ -203,6 +203,8 @@ pub struct CarFilter {
     /// by more than the tolerance slips beyond the tyre's linear region.
     v_dr: Option<f64>,
     t_brake0: f64,
+    /// Past the tyre's peak in this braking event: the wheels only bound v from below.
+    past_peak: bool,
 }
 
 impl CarFilter {
@@ -246,6 +248,7 @@ impl CarFilter {
             was_braking: false,
             v_dr: None,
             t_brake0: f64::NAN,
+            past_peak: false,
         };
         f.reset_state(0.0);
         f
@@ -518,8 +521,40 @@ impl CarFilter {
                 self.lock_latched = true;
             }
         }
+        // Past the tyre's peak (deep slip in this braking event, with a_x, and a wheel at
+        // half the car's speed or less: the wheels are locking): every wheel slips by an
+        // unknown amount, so they only bound v from below (a wheel faster than v̂ says v̂ is
+        // too low) and v is dead-reckoned from a_x. On entering it, the wheels that were
+        // sliding into the lock have pulled v down with their slip beyond κ·μ: v is reset
+        // to the speed dead-reckoned from a_x since the brake onset, which no wheel pulled,
+        // the difference added to its variance.
+        let past_peak = self.lock_latched
+            && self.ax_mode()
+            && self.braking()
+            && self
+                .wheels
+                .iter()
+                .any(|w| w.last.is_some_and(|x| self.r * x < 0.5 * self.x[V]));
+        if past_peak && !self.past_peak {
+            if let Some(vd) = self.v_dr
+                && vd > self.x[V]
+            {
+                let d = vd - self.x[V];
+                self.x[V] = vd;
+                self.p[(V, V)] += d * d;
+            }
+        }
+        self.past_peak = past_peak || (self.past_peak && self.lock_latched);
+        let past_peak = self.past_peak;
+        let v = self.x[V];
         let nis = if self.standstill || locking {
             None
+        } else if past_peak {
+            if z > v + 3.0 * r.sqrt() {
+                self.update_gated(z, v, unit(V), r, false)
+            } else {
+                None
+            }
         } else if self.ax_mode() && self.braking() {
             // While braking the wheels slip by an uncertain amount (the tyre's curve bends
             // toward its peak): they correct v and κ, not the accelerometer's offset e,

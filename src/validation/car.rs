@@ -183,7 +183,13 @@ impl CarFilters {
     pub fn new(car: &CarVehicle) -> CarFilters {
         CarFilters {
             car: car.clone(),
-            cfg: CarFilterConfig::default(),
+            // The simulator's force model is exact but for load transfer and slip: 10 % of
+            // w·F per block, where real logs need 30 % per sample (torque-signal timing,
+            // pitch).
+            cfg: CarFilterConfig {
+                force_error: SIM_FORCE_ERROR,
+                ..CarFilterConfig::default()
+            },
         }
     }
 }
@@ -215,10 +221,6 @@ impl FilterFactory for CarFilters {
                 }
                 .total_brake_gain()
             }),
-            // The simulator's force model is exact but for load transfer and slip: 10 % of
-            // w·F per block, where real logs need 30 % per sample (torque-signal timing,
-            // pitch).
-            force_error: SIM_FORCE_ERROR,
             ..self.cfg
         };
         Box::new(Plain(CarFilter::new(&car, cfg)))
