@@ -117,8 +117,9 @@ fn lock_closes_the_mass_and_keeps_the_speed_from_ax() {
     assert!(moved <= 0.5, "mass moved {moved:.2} % after the lock");
     assert!(m.mass_rmse_pct[3] <= 6.0, "{:?}", m.mass_rmse_pct);
     assert_eq!(m.nan_runs, 0);
-    // Was 5.6 m/s: the speed of locked wheels is no longer fused.
-    assert!(m.v_rmse <= 1.5, "v RMSE {}", m.v_rmse);
+    // Was 5.6 m/s, then 1.13 (50 runs): the wheels sliding into the lock pulled v down;
+    // past the tyre's peak they now only bound v from below (0.36 m/s in 50 runs).
+    assert!(m.v_rmse <= 0.6, "v RMSE {}", m.v_rmse);
 }
 
 #[test]
