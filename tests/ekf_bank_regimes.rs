@@ -109,3 +109,62 @@ fn gentle_braking_claims_no_wrong_road_class() {
         }
     }
 }
+
+/// The first `n` protocol runs on `surface` alone (as `canekf validate --surface S` draws
+/// them), slip-controlled, on the road `coefficients` / `toward` gives.
+fn slip_runs_on(
+    surface: Surface,
+    coefficients: canekf::surface::CoefficientSet,
+    toward: Option<(Surface, f64)>,
+    sensors: &[SensorSpec],
+    n: usize,
+) -> Vec<RunResult> {
+    let vehicle = Vehicle::default();
+    let mut rng = canekf::sim::rng::Rng::new(1);
+    (0..n)
+        .map(|_| {
+            let mut spec = draw_run(
+                &mut rng,
+                surface,
+                &vehicle,
+                sensors,
+                1.0,
+                FilterChoice::Bank(BankConfig::tier_a()),
+            );
+            spec.coefficients = coefficients;
+            spec.toward = toward;
+            run_one(&spec, &vehicle).expect("valid run")
+        })
+        .collect()
+}
+
+#[test]
+fn a_class_that_stops_fitting_is_not_claimed() {
+    use canekf::surface::CoefficientSet;
+    // Snow from another published set (Magic Formula fits: peak 0.30 at slip 0.37, against
+    // Table 1's 0.19 at 0.06): runs 6, 13 and 14 of `canekf validate --surface snow
+    // --coefficients magic-formula` ended "cobblestone, p ≥ 0.96" — snow was identified near
+    // its peak early in the stop, then cobblestone (scale 0.43–0.48) became the most
+    // probable class and inherited the claim. A dry road 30 % of the way toward cobblestone:
+    // runs 5 and 16 ended "cobblestone" at scale 1.9 after dry (scale 1.02) was identified.
+    for (surface, set, toward, sensors) in [
+        (
+            Surface::Snow,
+            CoefficientSet::MagicFormula,
+            None,
+            SimConfig::default_sensors(),
+        ),
+        (
+            Surface::DryAsphalt,
+            CoefficientSet::Table1,
+            Some((Surface::Cobblestone, 0.3)),
+            with_ax(),
+        ),
+    ] {
+        let results = slip_runs_on(surface, set, toward, &sensors, 17);
+        let m = metrics(surface, &results);
+        if let Some(p) = m.class_claim_precision {
+            assert_eq!(p, 1.0, "{surface} {set:?} {toward:?}: claim precision {p}");
+        }
+    }
+}

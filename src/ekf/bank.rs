@@ -351,10 +351,12 @@ pub struct Bank<const N: usize, Q> {
     /// Class prior (reported while no class is identified; the probabilities return to it
     /// at every stop start).
     prior: [f64; K],
-    /// Samples of the current braking event with excitation near the MAP curve's peak, and
-    /// whether that identified the class (latched until the next stop starts).
-    ident_count: usize,
-    identified: bool,
+    /// Samples of the current braking event with excitation near each class's peak (counted
+    /// while it is the most probable class), and the class they identified (latched until
+    /// the next stop starts; reported only while it stays the most probable class with its
+    /// friction scale within `ident_scale_tol`).
+    ident_count: [usize; K],
+    ident_class: Option<usize>,
     /// The event saw a locked wheel while rolling: no identification in it.
     locked_in_event: bool,
     /// The consistency monitor's verdict at the last wheel-speed update: an inconsistent
@@ -422,8 +424,8 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             map: argmax(&cfg.class_prior),
             tally: Tally::new(cfg.nis_window, cfg.nis_z, cfg.event_gap_s),
             prior: cfg.class_prior,
-            ident_count: 0,
-            identified: false,
+            ident_count: [0; K],
+            ident_class: None,
             locked_in_event: false,
             healthy_now: true,
             recent: std::collections::VecDeque::new(),
@@ -468,11 +470,20 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         let p = self.probabilities();
         // A class named by the user (`--surface`: a one-hot prior) is reported as given.
         let named = self.prior.iter().any(|&x| x >= 1.0 - 1e-12);
-        if named || (self.identified && p[self.map] >= 0.5) {
+        if named || (self.claim_holds() && p[self.map] >= 0.5) {
             (Some(Surface::ALL[self.map]), p)
         } else {
             (None, self.prior)
         }
+    }
+
+    /// Whether the identified class still stands: it is the most probable class and its
+    /// friction scale lies within 1 ± `ident_scale_tol` (a class that has since needed its
+    /// curve scaled further to explain the data is not the road: a road between the classes,
+    /// or another tyre, that looked like it near its peak).
+    fn claim_holds(&self) -> bool {
+        self.ident_class == Some(self.map)
+            && (self.members[self.map].ekf.x[Q::S] - 1.0).abs() <= self.cfg.ident_scale_tol
     }
 
     /// Class probabilities in [`Surface::ALL`] order.
@@ -1042,7 +1053,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         let (lam, _, _) = mb.model.slip(x);
         if x[Q::V] >= cfg.v_gate && self.recent.back().is_some_and(|&(_, w)| w * self.r < 0.5) {
             self.locked_in_event = true;
-            self.identified = false;
+            self.ident_class = None;
         }
         if x[Q::V] < cfg.v_gate || lam > cfg.lock_slip {
             return;
@@ -1061,9 +1072,9 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             && measured
                 .is_some_and(|m| m >= cfg.ident_peak_mu * peak && m <= cfg.ident_over_mu * peak);
         if near_peak && !self.neighbour_fits(lam, x[Q::S] * curve.mu(lam)) {
-            self.ident_count += 1;
-            if self.ident_count >= cfg.ident_samples {
-                self.identified = true;
+            self.ident_count[self.map] += 1;
+            if self.ident_count[self.map] >= cfg.ident_samples {
+                self.ident_class = Some(self.map);
             }
         }
     }
@@ -1450,8 +1461,8 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
                 // A new stop: the road may differ from the last one.
                 self.resync();
                 self.flipped = false;
-                self.identified = false;
-                self.ident_count = 0;
+                self.ident_class = None;
+                self.ident_count = [0; K];
                 self.locked_in_event = false;
             }
             EventEdge::Ended => self.close_event(e),
