@@ -34,6 +34,10 @@ const K: usize = 4;
 /// variance ([`Bank::follow_torque`]).
 const TORQUE_FOLLOW_NIS: f64 = 9.0;
 
+/// Relative σ added to every class's friction scale when the wheel locks
+/// ([`Bank::open_sliding_scale`]).
+const LOCK_SCALE_SD: f64 = 0.25;
+
 /// What the bank needs from the model of one road class, beyond the EKF's [`Model`]: which
 /// states mean what, the change between the internal coordinates (force coefficient κ = m·s)
 /// and the physical ones (mass m at the same index), and the slip and friction its gating,
@@ -367,6 +371,8 @@ pub struct Bank<const N: usize, Q> {
     /// The last wheel-speed sample showed the wheel locked while the car rolls
     /// ([`Bank::lock_gate`]): no friction-scale, mass or class update.
     wheel_locked: bool,
+    /// An a_x sample has been received (the sliding friction is then measured at a lock).
+    seen_accel: bool,
 }
 
 /// Index of the largest value (the first of equals).
@@ -430,6 +436,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             healthy_now: true,
             recent: std::collections::VecDeque::new(),
             wheel_locked: false,
+            seen_accel: false,
         }
     }
 
@@ -642,6 +649,24 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         let cfg = &self.cfg;
         let rest = 0.5_f64.max(3.0 * cfg.omega_sd * self.r);
         !self.standstill && z * self.r < rest && v_mix >= cfg.v_gate
+    }
+
+    /// At a wheel lock: the friction is now the tyre's sliding friction, which each class's
+    /// curve at λ = 1 knows only roughly (Table 1's classes and other published sets differ
+    /// there by up to 2×). Each class's friction scale gets `LOCK_SCALE_SD`² more variance in
+    /// physical coordinates (the mass and its variance as they were), so that a_x can pull it
+    /// to the sliding friction it measures. Only with a_x: without it nothing measures the
+    /// sliding friction, and the wider scale only loosened the speed (v RMSE 0.05–0.10 →
+    /// 0.09–0.16 m/s on the Table 1 roads).
+    fn open_sliding_scale(&mut self) {
+        self.break_all();
+        for mb in self.members.iter_mut() {
+            let (y, mut p) = Q::to_physical(&mb.ekf.x, &mb.ekf.p);
+            p[(Q::S, Q::S)] += LOCK_SCALE_SD.powi(2) * y[Q::S].powi(2);
+            let (x, pi) = Q::from_physical(&y, &p);
+            mb.ekf.x = x;
+            mb.ekf.p = floor_eigen(&pi, &mb.model.scales(), self.cfg.core.eig_floor);
+        }
     }
 
     /// The measured brake torque is the input the mass is weighed against: a torque state
@@ -951,6 +976,32 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             };
             let (lam, _, _) = m.model.slip(&m.ekf.x);
             let mut mask = Vector::<N>::repeat(1.0);
+            // A locked wheel slides: a_x measures the sliding friction, which the class's
+            // curve at λ = 1 does not know (the classes' and the published sets' sliding
+            // friction differ by up to 2×). Let a_x move the friction scale (and through it
+            // the speed the bank dead-reckons), with the mass held where the ramp left it.
+            let sliding = kind == MeasKind::Accel
+                && self.wheel_locked
+                && braking
+                && !self.standstill
+                && m.ekf.x[Q::V] >= cfg.v_gate;
+            if sliding {
+                let (y0, p0) = Q::to_physical(&m.ekf.x, &m.ekf.p);
+                mask[Q::B] = 0.0;
+                let out = m.ekf.update_scalar(&m.model, z, zhat, &h, r, &mask);
+                outs[k] = Some((out.innovation, out.s));
+                let (mut y1, mut p1) = Q::to_physical(&m.ekf.x, &m.ekf.p);
+                y1[Q::KAPPA] = y0[Q::KAPPA];
+                for i in 0..N {
+                    p1[(i, Q::KAPPA)] = 0.0;
+                    p1[(Q::KAPPA, i)] = 0.0;
+                }
+                p1[(Q::KAPPA, Q::KAPPA)] = p0[(Q::KAPPA, Q::KAPPA)];
+                let (xi, pi) = Q::from_physical(&y1, &p1);
+                m.ekf.x = xi;
+                m.ekf.p = floor_eigen(&pi, &m.model.scales(), cfg.core.eig_floor);
+                continue;
+            }
             if m.ekf.x[Q::V] < cfg.v_gate
                 || lam > cfg.lock_slip
                 || !braking
@@ -1171,7 +1222,11 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
                 e.p[(Q::V, Q::V)] = cfg.v_standstill.powi(2);
             }
         }
+        let was_locked = self.wheel_locked;
         self.wheel_locked = self.lock_gate(z, v_mix);
+        if self.wheel_locked && !was_locked && self.seen_accel {
+            self.open_sliding_scale();
+        }
         let nis = if self.standstill {
             z * z / (2.0 * cfg.omega_sd.powi(2))
         } else {
@@ -1537,6 +1592,7 @@ impl<const N: usize, Q: ClassModel<N>> Estimator for Bank<N, Q> {
                 None
             }
             MeasKind::Accel => {
+                self.seen_accel = true;
                 if self.initialised {
                     self.predict_to(m.t);
                     if !self.stale {
