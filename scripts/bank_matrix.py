@@ -7,7 +7,8 @@ usage: scripts/bank_matrix.py [--runs N] [--seed S] [--regimes A,B] [--sensors w
                               [--json FILE] [CANEKF]      (default: target/release/canekf)
 
 Roads: the four Table 1 curves (the filter's own), Kiencke & Nielsen's full-precision
-Burckhardt table, the Burckhardt fits to MathWorks' Magic Formula coefficients (no
+Burckhardt table (only with `--roads ...,kiencke`: within 0.005 of Table 1, its figures are
+Table 1's), the Burckhardt fits to MathWorks' Magic Formula coefficients (no
 cobblestone), and friction between the classes (`--between CLASS:0.3`: the curve moved 30 %
 of the way toward a neighbouring class, so the nearer class — the start — is the right
 claim). Sensors: wheel speeds + brake torque with a_x ("+ a_x") and without.
@@ -57,10 +58,11 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--regimes", default=",".join(REGIMES))
     ap.add_argument("--sensors", default="with,without")
-    ap.add_argument("--roads", default=None, help="comma-separated road labels (default all)")
+    ap.add_argument("--roads", default=None,
+                    help="comma-separated road labels (default all but kiencke)")
     ap.add_argument("--json", help="also write every validate JSON row here")
     a = ap.parse_args()
-    roads = ROADS
+    roads = [r for r in ROADS if r[0] != "kiencke"]  # ≈ Table 1 (within 0.005): opt-in
     if a.roads:
         want = a.roads.split(",")
         roads = [r for r in ROADS if r[0] in want]
