@@ -535,14 +535,14 @@ impl CarFilter {
                 .wheels
                 .iter()
                 .any(|w| w.last.is_some_and(|x| self.r * x < 0.5 * self.x[V]));
-        if past_peak && !self.past_peak {
-            if let Some(vd) = self.v_dr
-                && vd > self.x[V]
-            {
-                let d = vd - self.x[V];
-                self.x[V] = vd;
-                self.p[(V, V)] += d * d;
-            }
+        if past_peak
+            && !self.past_peak
+            && let Some(vd) = self.v_dr
+            && vd > self.x[V]
+        {
+            let d = vd - self.x[V];
+            self.x[V] = vd;
+            self.p[(V, V)] += d * d;
         }
         self.past_peak = past_peak || (self.past_peak && self.lock_latched);
         let past_peak = self.past_peak;
