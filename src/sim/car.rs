@@ -1236,15 +1236,21 @@ impl<'a> CarSim<'a> {
                     return (self.line.output(), 0.0);
                 }
                 let i = prof.partition_point(|p| p.0 <= mid);
-                let slope = if i > 0 && i < prof.len() {
+                let mut slope = if i > 0 && i < prof.len() {
                     (prof[i].1 - prof[i - 1].1) / (prof[i].0 - prof[i - 1].0)
                 } else {
                     0.0
                 };
-                let at_mid = interp(prof, mid);
+                // The command is limited to [0, p_max]: at the segment's midpoint (a held
+                // limit has no slope). Not the intercept u0, which is the affine piece's value
+                // at t = 0, long before a phase that starts later.
+                let raw = interp(prof, mid);
+                let at_mid = raw.clamp(0.0, self.params.p_max_bar);
+                if at_mid != raw {
+                    slope = 0.0;
+                }
                 // u(t) = at_mid + slope·(t − d − t0 − mid)
-                let u0 = at_mid - slope * (mid + d + self.phase_t0);
-                (u0.max(0.0).min(self.params.p_max_bar), slope)
+                (at_mid - slope * (mid + d + self.phase_t0), slope)
             }
             None => (self.line.output(), 0.0),
         }
@@ -1536,6 +1542,39 @@ mod tests {
         assert_eq!(interp(&p, 2.0), 2.0);
         assert_eq!(interp(&p, 9.0), 2.0);
         assert_eq!(interp(&[], 9.0), 0.0);
+    }
+
+    /// A pressure ramp that starts after a cruise reaches the actuator `actuator_delay_s`
+    /// after the phase starts and rises at its rate from there: the first-order actuator's
+    /// pressure is the closed form k·(s − τ·(1 − e^(−s/τ))), s the time since the ramp
+    /// reached it (the brake phase's start is a controller/sensor instant of the run).
+    #[test]
+    fn a_pressure_ramp_runs_on_the_phase_clock() {
+        let rate = 100.0;
+        let cfg = CarConfig {
+            phases: vec![
+                Phase::new(PhaseKind::Cruise(None)).for_s(0.5),
+                Phase::new(PhaseKind::Brake(BrakeCmd::ramp_hold(rate, 100.0))).for_s(0.5),
+            ],
+            ..CarConfig::default()
+        };
+        let params = CarParams::default();
+        let (d, tau) = (params.actuator_delay_s, params.actuator_tau_s);
+        let mut rows = Vec::new();
+        run(&cfg, &params, &mut |_| {}, &mut |t| rows.push((t.t, t.brake_pressure)))
+            .unwrap();
+        let mut checked = 0;
+        for (t, p) in rows {
+            let s = t - 0.5 - d;
+            let want = if s <= 0.0 {
+                0.0
+            } else {
+                rate * (s - tau * (1.0 - (-s / tau).exp()))
+            };
+            assert!((p - want).abs() < 0.05, "t {t}: pressure {p} bar, expected {want}");
+            checked += usize::from(s > 0.1);
+        }
+        assert!(checked > 10, "{checked} samples into the ramp");
     }
 
     #[test]
