@@ -34,6 +34,10 @@ const K: usize = 4;
 /// variance ([`Bank::follow_torque`]).
 const TORQUE_FOLLOW_NIS: f64 = 9.0;
 
+/// Relative σ added to every class's friction scale when the wheel locks
+/// ([`Bank::open_sliding_scale`]).
+const LOCK_SCALE_SD: f64 = 0.25;
+
 /// What the bank needs from the model of one road class, beyond the EKF's [`Model`]: which
 /// states mean what, the change between the internal coordinates (force coefficient κ = m·s)
 /// and the physical ones (mass m at the same index), and the slip and friction its gating,
@@ -351,10 +355,12 @@ pub struct Bank<const N: usize, Q> {
     /// Class prior (reported while no class is identified; the probabilities return to it
     /// at every stop start).
     prior: [f64; K],
-    /// Samples of the current braking event with excitation near the MAP curve's peak, and
-    /// whether that identified the class (latched until the next stop starts).
-    ident_count: usize,
-    identified: bool,
+    /// Samples of the current braking event with excitation near each class's peak (counted
+    /// while it is the most probable class), and the class they identified (latched until
+    /// the next stop starts; reported only while it stays the most probable class with its
+    /// friction scale within `ident_scale_tol`).
+    ident_count: [usize; K],
+    ident_class: Option<usize>,
     /// The event saw a locked wheel while rolling: no identification in it.
     locked_in_event: bool,
     /// The consistency monitor's verdict at the last wheel-speed update: an inconsistent
@@ -365,6 +371,8 @@ pub struct Bank<const N: usize, Q> {
     /// The last wheel-speed sample showed the wheel locked while the car rolls
     /// ([`Bank::lock_gate`]): no friction-scale, mass or class update.
     wheel_locked: bool,
+    /// An a_x sample has been received (the sliding friction is then measured at a lock).
+    seen_accel: bool,
 }
 
 /// Index of the largest value (the first of equals).
@@ -422,12 +430,13 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             map: argmax(&cfg.class_prior),
             tally: Tally::new(cfg.nis_window, cfg.nis_z, cfg.event_gap_s),
             prior: cfg.class_prior,
-            ident_count: 0,
-            identified: false,
+            ident_count: [0; K],
+            ident_class: None,
             locked_in_event: false,
             healthy_now: true,
             recent: std::collections::VecDeque::new(),
             wheel_locked: false,
+            seen_accel: false,
         }
     }
 
@@ -468,11 +477,20 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         let p = self.probabilities();
         // A class named by the user (`--surface`: a one-hot prior) is reported as given.
         let named = self.prior.iter().any(|&x| x >= 1.0 - 1e-12);
-        if named || (self.identified && p[self.map] >= 0.5) {
+        if named || (self.claim_holds() && p[self.map] >= 0.5) {
             (Some(Surface::ALL[self.map]), p)
         } else {
             (None, self.prior)
         }
+    }
+
+    /// Whether the identified class still stands: it is the most probable class and its
+    /// friction scale lies within 1 ± `ident_scale_tol` (a class that has since needed its
+    /// curve scaled further to explain the data is not the road: a road between the classes,
+    /// or another tyre, that looked like it near its peak).
+    fn claim_holds(&self) -> bool {
+        self.ident_class == Some(self.map)
+            && (self.members[self.map].ekf.x[Q::S] - 1.0).abs() <= self.cfg.ident_scale_tol
     }
 
     /// Class probabilities in [`Surface::ALL`] order.
@@ -631,6 +649,24 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         let cfg = &self.cfg;
         let rest = 0.5_f64.max(3.0 * cfg.omega_sd * self.r);
         !self.standstill && z * self.r < rest && v_mix >= cfg.v_gate
+    }
+
+    /// At a wheel lock: the friction is now the tyre's sliding friction, which each class's
+    /// curve at λ = 1 knows only roughly (Table 1's classes and other published sets differ
+    /// there by up to 2×). Each class's friction scale gets `LOCK_SCALE_SD`² more variance in
+    /// physical coordinates (the mass and its variance as they were), so that a_x can pull it
+    /// to the sliding friction it measures. Only with a_x: without it nothing measures the
+    /// sliding friction, and the wider scale only loosened the speed (v RMSE 0.05–0.10 →
+    /// 0.09–0.16 m/s on the Table 1 roads).
+    fn open_sliding_scale(&mut self) {
+        self.break_all();
+        for mb in self.members.iter_mut() {
+            let (y, mut p) = Q::to_physical(&mb.ekf.x, &mb.ekf.p);
+            p[(Q::S, Q::S)] += LOCK_SCALE_SD.powi(2) * y[Q::S].powi(2);
+            let (x, pi) = Q::from_physical(&y, &p);
+            mb.ekf.x = x;
+            mb.ekf.p = floor_eigen(&pi, &mb.model.scales(), self.cfg.core.eig_floor);
+        }
     }
 
     /// The measured brake torque is the input the mass is weighed against: a torque state
@@ -940,6 +976,32 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             };
             let (lam, _, _) = m.model.slip(&m.ekf.x);
             let mut mask = Vector::<N>::repeat(1.0);
+            // A locked wheel slides: a_x measures the sliding friction, which the class's
+            // curve at λ = 1 does not know (the classes' and the published sets' sliding
+            // friction differ by up to 2×). Let a_x move the friction scale (and through it
+            // the speed the bank dead-reckons), with the mass held where the ramp left it.
+            let sliding = kind == MeasKind::Accel
+                && self.wheel_locked
+                && braking
+                && !self.standstill
+                && m.ekf.x[Q::V] >= cfg.v_gate;
+            if sliding {
+                let (y0, p0) = Q::to_physical(&m.ekf.x, &m.ekf.p);
+                mask[Q::B] = 0.0;
+                let out = m.ekf.update_scalar(&m.model, z, zhat, &h, r, &mask);
+                outs[k] = Some((out.innovation, out.s));
+                let (mut y1, mut p1) = Q::to_physical(&m.ekf.x, &m.ekf.p);
+                y1[Q::KAPPA] = y0[Q::KAPPA];
+                for i in 0..N {
+                    p1[(i, Q::KAPPA)] = 0.0;
+                    p1[(Q::KAPPA, i)] = 0.0;
+                }
+                p1[(Q::KAPPA, Q::KAPPA)] = p0[(Q::KAPPA, Q::KAPPA)];
+                let (xi, pi) = Q::from_physical(&y1, &p1);
+                m.ekf.x = xi;
+                m.ekf.p = floor_eigen(&pi, &m.model.scales(), cfg.core.eig_floor);
+                continue;
+            }
             if m.ekf.x[Q::V] < cfg.v_gate
                 || lam > cfg.lock_slip
                 || !braking
@@ -1042,7 +1104,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         let (lam, _, _) = mb.model.slip(x);
         if x[Q::V] >= cfg.v_gate && self.recent.back().is_some_and(|&(_, w)| w * self.r < 0.5) {
             self.locked_in_event = true;
-            self.identified = false;
+            self.ident_class = None;
         }
         if x[Q::V] < cfg.v_gate || lam > cfg.lock_slip {
             return;
@@ -1061,9 +1123,9 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             && measured
                 .is_some_and(|m| m >= cfg.ident_peak_mu * peak && m <= cfg.ident_over_mu * peak);
         if near_peak && !self.neighbour_fits(lam, x[Q::S] * curve.mu(lam)) {
-            self.ident_count += 1;
-            if self.ident_count >= cfg.ident_samples {
-                self.identified = true;
+            self.ident_count[self.map] += 1;
+            if self.ident_count[self.map] >= cfg.ident_samples {
+                self.ident_class = Some(self.map);
             }
         }
     }
@@ -1160,7 +1222,11 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
                 e.p[(Q::V, Q::V)] = cfg.v_standstill.powi(2);
             }
         }
+        let was_locked = self.wheel_locked;
         self.wheel_locked = self.lock_gate(z, v_mix);
+        if self.wheel_locked && !was_locked && self.seen_accel {
+            self.open_sliding_scale();
+        }
         let nis = if self.standstill {
             z * z / (2.0 * cfg.omega_sd.powi(2))
         } else {
@@ -1450,8 +1516,8 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
                 // A new stop: the road may differ from the last one.
                 self.resync();
                 self.flipped = false;
-                self.identified = false;
-                self.ident_count = 0;
+                self.ident_class = None;
+                self.ident_count = [0; K];
                 self.locked_in_event = false;
             }
             EventEdge::Ended => self.close_event(e),
@@ -1526,6 +1592,7 @@ impl<const N: usize, Q: ClassModel<N>> Estimator for Bank<N, Q> {
                 None
             }
             MeasKind::Accel => {
+                self.seen_accel = true;
                 if self.initialised {
                     self.predict_to(m.t);
                     if !self.stale {
