@@ -1561,8 +1561,10 @@ mod tests {
         let params = CarParams::default();
         let (d, tau) = (params.actuator_delay_s, params.actuator_tau_s);
         let mut rows = Vec::new();
-        run(&cfg, &params, &mut |_| {}, &mut |t| rows.push((t.t, t.brake_pressure)))
-            .unwrap();
+        run(&cfg, &params, &mut |_| {}, &mut |t| {
+            rows.push((t.t, t.brake_pressure))
+        })
+        .unwrap();
         let mut checked = 0;
         for (t, p) in rows {
             let s = t - 0.5 - d;
@@ -1571,7 +1573,10 @@ mod tests {
             } else {
                 rate * (s - tau * (1.0 - (-s / tau).exp()))
             };
-            assert!((p - want).abs() < 0.05, "t {t}: pressure {p} bar, expected {want}");
+            assert!(
+                (p - want).abs() < 0.05,
+                "t {t}: pressure {p} bar, expected {want}"
+            );
             checked += usize::from(s > 0.1);
         }
         assert!(checked > 10, "{checked} samples into the ramp");
