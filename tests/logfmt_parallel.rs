@@ -131,24 +131,36 @@ fn big_log() -> tempfile::NamedTempFile {
     f
 }
 
+/// `canekf decode PATH --jobs JOBS EXTRA…`, which must succeed.
+fn decode_jobs(path: &str, jobs: &str, extra: &[&str]) -> std::process::Output {
+    let out = assert_cmd::Command::cargo_bin("canekf")
+        .unwrap()
+        .args(["decode", path, "--jobs", jobs])
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// A run's stderr without its summary line (whose time differs from run to run): the warnings
+/// and rejected lines.
+fn warnings(stderr: &[u8]) -> String {
+    String::from_utf8_lossy(stderr)
+        .lines()
+        .filter(|l| !l.starts_with("canekf decode:"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 #[test]
 fn decode_on_two_threads_writes_what_one_writes() {
     let log = big_log();
     let path = log.path().to_str().unwrap();
-    let run = |jobs: &str, extra: &[&str]| {
-        let out = assert_cmd::Command::cargo_bin("canekf")
-            .unwrap()
-            .args(["decode", path, "--jobs", jobs])
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        out
-    };
     for extra in [
         &[
             "--signal",
@@ -159,8 +171,8 @@ fn decode_on_two_threads_writes_what_one_writes() {
         &["--layout", "long"][..],
         &["--message", "WheelSpeeds", "--fill", "empty", "--relative"][..],
     ] {
-        let one = run("1", extra);
-        let two = run("2", extra);
+        let one = decode_jobs(path, "1", extra);
+        let two = decode_jobs(path, "2", extra);
         assert!(
             one.stdout.len() > 100_000,
             "{extra:?}: {} bytes",
@@ -168,17 +180,10 @@ fn decode_on_two_threads_writes_what_one_writes() {
         );
         assert!(one.stdout == two.stdout, "{extra:?}: outputs differ");
         // Warnings and rejected lines alike (the summary line's time aside).
-        let text = |b: &[u8]| {
-            String::from_utf8_lossy(b)
-                .lines()
-                .filter(|l| !l.starts_with("canekf decode:"))
-                .collect::<Vec<_>>()
-                .join("\n")
-        };
-        assert_eq!(text(&one.stderr), text(&two.stderr), "{extra:?}");
+        assert_eq!(warnings(&one.stderr), warnings(&two.stderr), "{extra:?}");
         // The rejected lines are reported with their line numbers far into the file: after 6
         // copies of the 494-line sample, and after 43 copies and one rejected line.
-        let err = text(&one.stderr);
+        let err = warnings(&one.stderr);
         assert!(
             err.contains(":2965: ") && err.contains(":21244: "),
             "{extra:?}: {err}"
@@ -372,27 +377,6 @@ fn asc_decode_on_two_threads_writes_what_one_writes() {
     std::fs::write(&asc_path, bad).unwrap();
     let _cleanup = Cleanup(asc_path.clone());
     let path = asc_path.to_str().unwrap();
-    let run = |jobs: &str, extra: &[&str]| {
-        let out = assert_cmd::Command::cargo_bin("canekf")
-            .unwrap()
-            .args(["decode", path, "--jobs", jobs])
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        out
-    };
-    let text = |b: &[u8]| {
-        String::from_utf8_lossy(b)
-            .lines()
-            .filter(|l| !l.starts_with("canekf decode:"))
-            .collect::<Vec<_>>()
-            .join("\n")
-    };
     for extra in [
         &[
             "--signal",
@@ -402,17 +386,17 @@ fn asc_decode_on_two_threads_writes_what_one_writes() {
         ][..],
         &["--layout", "long"][..],
     ] {
-        let one = run("1", extra);
-        let two = run("2", extra);
+        let one = decode_jobs(path, "1", extra);
+        let two = decode_jobs(path, "2", extra);
         assert!(
             one.stdout.len() > 100_000,
             "{extra:?}: {} bytes",
             one.stdout.len()
         );
         assert!(one.stdout == two.stdout, "{extra:?}: outputs differ");
-        assert_eq!(text(&one.stderr), text(&two.stderr), "{extra:?}");
+        assert_eq!(warnings(&one.stderr), warnings(&two.stderr), "{extra:?}");
         // The rejected lines keep their numbers: the 4002nd and 13004th line of the file.
-        let err = text(&one.stderr);
+        let err = warnings(&one.stderr);
         assert!(
             err.contains(".asc:4002: ") && err.contains(".asc:13004: "),
             "{extra:?}: {err}"
