@@ -95,6 +95,14 @@ pub struct CarConfig {
     pub q_v_ax: f64,
     /// σ added to the offset c when a braking event starts (m/s²).
     pub c_sd_onset: f64,
+    /// The mass learns only while the brake torque moves: up to this long (s) after the
+    /// low-passed torque last left the range it has spanned in this braking event. In a
+    /// steady hold the force does not change, the data carry no mass information beyond the
+    /// brake signal's noise, and the bias-compensated regression would only random-walk w
+    /// (a 30-s hold on snow drifted to 5× the mass).
+    pub steady_s: f64,
+    /// A braking event ends once the torque has stayed below the threshold this long (s).
+    pub release_s: f64,
 }
 
 impl Default for CarConfig {
@@ -123,6 +131,8 @@ impl Default for CarConfig {
             deep_slip: 0.01,
             q_v_ax: 1e-3,
             c_sd_onset: 0.5,
+            steady_s: 1.0,
+            release_s: 0.3,
         }
     }
 }
@@ -197,7 +207,10 @@ pub struct CarFilter {
     /// The block being summed (dropped when a wheel is seen locking: its samples are
     /// already past the tyre's peak).
     block: Block,
+    /// In a braking event: the torque above the threshold, or below it for less than
+    /// `release_s`.
     was_braking: bool,
+    below_since: f64,
     /// While braking with a_x: the speed dead-reckoned from a_x alone since the brake
     /// onset (never corrected by the wheels), and the onset's time: a wheel slower than it
     /// by more than the tolerance slips beyond the tyre's linear region.
@@ -205,6 +218,13 @@ pub struct CarFilter {
     t_brake0: f64,
     /// Past the tyre's peak in this braking event: the wheels only bound v from below.
     past_peak: bool,
+    /// The brake torque low-passed (τ 0.1 s, N·m), the range it has spanned in this braking
+    /// event and when it last left that range.
+    tb_lp: f64,
+    tb_lo: f64,
+    tb_hi: f64,
+    t_moved: f64,
+    tb_t: f64,
 }
 
 impl CarFilter {
@@ -246,9 +266,15 @@ impl CarFilter {
             lock_latched: false,
             block: Block::default(),
             was_braking: false,
+            below_since: f64::NAN,
             v_dr: None,
             t_brake0: f64::NAN,
             past_peak: false,
+            tb_lp: 0.0,
+            tb_lo: 0.0,
+            tb_hi: 0.0,
+            t_moved: f64::NEG_INFINITY,
+            tb_t: f64::NEG_INFINITY,
         };
         f.reset_state(0.0);
         f
@@ -295,6 +321,27 @@ impl CarFilter {
             && self.x[V] > self.cfg.v_gate
             && self.t > self.locking_until
             && !self.lock_latched
+            && self.t - self.t_moved <= self.cfg.steady_s
+    }
+
+    /// Low-pass the brake torque and note when it leaves the range it has spanned in this
+    /// braking event by more than 4σ of the low-passed signal's noise.
+    fn track_brake_motion(&mut self, t: f64, tb: f64, onset: bool, dt: f64) {
+        let a = 1.0 - (-dt.clamp(0.0, 1.0) / 0.1).exp();
+        self.tb_lp += a * (tb - self.tb_lp);
+        if onset {
+            self.tb_lo = self.tb_lp;
+            self.tb_hi = self.tb_lp;
+            self.t_moved = t;
+        }
+        let tol = 4.0 * self.cfg.brake_sd_nm * (a / (2.0 - a)).sqrt();
+        if self.tb_lp > self.tb_hi + tol {
+            self.tb_hi = self.tb_lp;
+            self.t_moved = t;
+        } else if self.tb_lp < self.tb_lo - tol {
+            self.tb_lo = self.tb_lp;
+            self.t_moved = t;
+        }
     }
 
     /// Whether v is dead-reckoned from a fresh a_x sample.
@@ -482,7 +529,7 @@ impl CarFilter {
             }
             self.flush_block();
         }
-        if !self.braking() {
+        if !self.was_braking {
             self.lock_latched = false;
         }
         let v = self.x[V];
@@ -845,9 +892,28 @@ impl Estimator for CarFilter {
                     self.predict_to(m.t);
                 }
                 self.evidence.brake_samples += 1;
+                let dt = m.t - self.tb_t;
+                self.tb_t = m.t;
                 self.tb = m.value.max(0.0);
                 let braking = self.braking();
-                if braking && !self.was_braking {
+                // The braking event (debounced): a torque hovering at the threshold in a
+                // gentle hold must not restart it sample by sample (each start re-opens the
+                // offset c, and the next blocks then read the hold's level as a force step:
+                // that drove w to 0 on snow).
+                let onset = braking && !self.was_braking;
+                if braking {
+                    self.below_since = f64::NAN;
+                    self.was_braking = true;
+                } else if self.was_braking {
+                    if self.below_since.is_nan() {
+                        self.below_since = m.t;
+                    }
+                    if m.t - self.below_since >= self.cfg.release_s {
+                        self.was_braking = false;
+                    }
+                }
+                self.track_brake_motion(m.t, self.tb, onset, dt);
+                if onset {
                     // A braking event starts: the drive force before it (an automatic
                     // gearbox's creep, the engine) is gone, so the offset c is re-learnt
                     // with the mass from how force and a_x change together.
@@ -856,10 +922,9 @@ impl Estimator for CarFilter {
                     self.v_dr = (self.have_accel && !self.standstill).then_some(self.x[V]);
                     self.t_brake0 = m.t;
                 }
-                if !braking {
+                if !self.was_braking {
                     self.v_dr = None;
                 }
-                self.was_braking = braking;
                 None
             }
             MeasKind::DriveTorque => {
