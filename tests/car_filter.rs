@@ -133,3 +133,61 @@ fn long_hold_on_snow_does_not_diverge() {
     assert!(m.v_rmse <= 0.1, "v RMSE {}", m.v_rmse);
     assert_eq!(m.nan_runs, 0);
 }
+
+/// The `k`-th run of the seed-1 protocol (`canekf validate --runs 50 --seed 1`) on `surface`,
+/// drawn without simulating the ones before it.
+fn protocol_run(surface: Surface, braking: Braking, k: usize) -> RunSpec {
+    let c = CarVehicle::default();
+    let vehicle = Vehicle {
+        mass_kg: c.mass_kg,
+        ..Vehicle::default()
+    };
+    let s = sensors(true);
+    let mut rng = Rng::new(1);
+    let mut spec = None;
+    for _ in 0..=k {
+        spec = Some(draw_run(
+            &mut rng,
+            surface,
+            &vehicle,
+            &s,
+            1.0,
+            FilterChoice::Bank(BankConfig::tier_a()),
+        ));
+    }
+    RunSpec {
+        braking,
+        ..spec.expect("k + 1 draws")
+    }
+}
+
+#[test]
+fn a_gentle_hold_at_the_brake_threshold_does_not_drive_the_mass_away() {
+    // Runs 39 and 49 of the seed-1 ramp-hold snow protocol hold ≈ 150 N·m for 30 s, with
+    // the torque signal's noise (23 N·m) crossing the 100 N·m braking threshold: each
+    // crossing restarted the braking event and re-opened the offset c, and the hold then
+    // read as a force step. They ended at +58.7 % and +455 % of the mass (σ as wide); a
+    // steady hold carries no mass information, so the mass must stay near its prior.
+    let c = CarVehicle::default();
+    let plant = CarPlant::new(c.sim_params());
+    let filters = CarFilters::new(&c);
+    for k in [39, 49] {
+        let spec = protocol_run(Surface::Snow, Braking::RampHold, k);
+        let r = run_with(&plant, &filters, &spec).expect("a run");
+        let last = r.rows.last().unwrap().est;
+        let err = 100.0 * (last.mass / spec.mass_true - 1.0);
+        let guess = 100.0 * (spec.mass_guess / spec.mass_true - 1.0);
+        println!(
+            "FIGURE ramp-hold snow run {k}: guess {guess:+.1} %, end {err:+.2} % ± {:.1} %",
+            100.0 * last.mass_sd / spec.mass_true
+        );
+        assert!(err.abs() <= 35.0, "run {k}: mass {err:+.1} %");
+        assert!(
+            last.mass_sd <= 1.5 * spec.mass_prior_sd,
+            "run {k}: σ {:.0} kg against the prior's {:.0}",
+            last.mass_sd,
+            spec.mass_prior_sd
+        );
+        assert!((last.mass - spec.mass_true).abs() <= 3.0 * last.mass_sd);
+    }
+}
