@@ -13,6 +13,12 @@
 #
 # usage: bench/decode_throughput.sh            (N=1000000 frames, canekf best of RUNS=3)
 #        N=200000 RUNS=5 bench/decode_throughput.sh
+#        BIN=path/canekf BEFORE=other/canekf bench/decode_throughput.sh
+#          (time a given binary instead of building; its examples/dbc_codec_bench next to it
+#          is used when there, else the codec rows are left out. BEFORE also decodes every
+#          input above, and the same frames as PEAK TRC, with another build in the same run:
+#          each output must be byte-identical to this build's, and the CPU times of both are
+#          printed, for a before/after ratio.)
 # needs: cargo; CANEKF_PYTHON (or python3) with cantools and python-can.
 set -euo pipefail
 
@@ -24,8 +30,12 @@ work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 
 [ -x /usr/bin/time ] || { echo "needs /usr/bin/time (apt-get install time)" >&2; exit 2; }
-cargo build --release --quiet --manifest-path "$root/Cargo.toml" --bin canekf --example dbc_codec_bench
-bin="$root/target/release/canekf"
+if [ -z "${BIN:-}" ]; then
+    cargo build --release --quiet --manifest-path "$root/Cargo.toml" --bin canekf --example dbc_codec_bench
+    BIN="$root/target/release/canekf"
+fi
+bin=$BIN
+codec_bin="$(dirname "$bin")/examples/dbc_codec_bench"
 "$PY" "$root/bench/gen_decode_bench.py" "$work" "$N"
 dbc="$work/bench.dbc"
 log="$work/bench.log"
@@ -49,11 +59,28 @@ best() {
 sig_args=()
 for s in "${sigs[@]}"; do sig_args+=(--signal "$s"); done
 
+# With BEFORE: `vs_before NAME FILE ARGS...` decodes FILE with this build and BEFORE (best of
+# RUNS each, alternating), checks that the outputs are byte-identical, and notes both times.
+vs_rows=()
+vs_before() {
+    [ -n "${BEFORE:-}" ] || return 0
+    local name=$1 f=$2
+    shift 2
+    local a b
+    a=$(best "$RUNS" "$bin" decode "$f" --dbc "$dbc" "$@" -o "$work/vs_after.csv" -q)
+    b=$(best "$RUNS" "$BEFORE" decode "$f" --dbc "$dbc" "$@" -o "$work/vs_before.csv" -q)
+    cmp "$work/vs_after.csv" "$work/vs_before.csv" || { echo "$name: this build and BEFORE differ" >&2; exit 1; }
+    vs_rows+=("$name|$a|$b")
+    rm -f "$work/vs_after.csv" "$work/vs_before.csv"
+}
+
 # One big file: --jobs 1 (one thread) and --jobs 2 (the log parsed by two worker threads,
 # logfmt/parallel.rs); the outputs must be byte-identical.
 t_one=$(best "$RUNS" "$bin" decode "$log" --dbc "$dbc" "${sig_args[@]}" -o "$work/ours1.csv" --jobs 1 -q)
 t_ours=$(best "$RUNS" "$bin" decode "$log" --dbc "$dbc" "${sig_args[@]}" -o "$work/ours.csv" --jobs 2 -q)
 cmp "$work/ours1.csv" "$work/ours.csv" || { echo "--jobs 1 and --jobs 2 outputs differ" >&2; exit 1; }
+vs_before "candump, 3 signals, --jobs 2" "$log" "${sig_args[@]}" --jobs 2
+vs_before "candump, 3 signals, --jobs 1" "$log" "${sig_args[@]}" --jobs 1
 t_py=$(best 1 "$PY" "$root/bench/decode_cantools.py" "$log" "$dbc" "$work/theirs.csv" "${sigs[@]}")
 "$PY" "$root/bench/compare_csv.py" "$work/ours.csv" "$work/theirs.csv"
 
@@ -72,7 +99,9 @@ for fmt in ${FORMATS:-asc blf}; do
     if [ "$fmt" = asc ]; then
         t_asc_one=$(best "$RUNS" "$bin" decode "$f" --dbc "$dbc" "${sig_args[@]}" -o "$work/ours1.$fmt.csv" --jobs 1 -q)
         cmp "$work/ours1.$fmt.csv" "$work/ours.$fmt.csv" || { echo "ASC: --jobs 1 and --jobs 2 outputs differ" >&2; exit 1; }
+        vs_before "ASC, 3 signals, --jobs 1" "$f" "${sig_args[@]}" --jobs 1
     fi
+    vs_before "$fmt, 3 signals, --jobs 2" "$f" "${sig_args[@]}" --jobs 2
     T_PY[$fmt]=$(best 1 "$PY" "$root/bench/decode_cantools.py" "$f" "$dbc" "$work/theirs.$fmt.csv" "${sigs[@]}")
     printf '%s: ' "$fmt"
     "$PY" "$root/bench/compare_csv.py" --offsets "$work/ours.$fmt.csv" "$work/theirs.$fmt.csv"
@@ -80,11 +109,22 @@ for fmt in ${FORMATS:-asc blf}; do
 done
 
 t_long=$(best "$RUNS" "$bin" decode "$log" --dbc "$dbc" --layout long -o /dev/null -q)
+vs_before "candump, --layout long" "$log" --layout long
+if [ -n "${BEFORE:-}" ]; then
+    # PEAK TRC (one thread; no peer timed here): the same frames, both builds.
+    "$bin" convert "$log" "$work/bench.trc"
+    vs_before "TRC, 3 signals" "$work/bench.trc" "${sig_args[@]}"
+    rm -f "$work/bench.trc"
+fi
 t_ctd=$(best 1 sh -c "\"$PY\" -m cantools decode --single-line \"$dbc\" < \"$log\" > /dev/null")
 
 # Codec only: frames already in memory (cantools on the first 200000 frames: per-frame cost).
-codec_ours=$("$root/target/release/examples/dbc_codec_bench" "$dbc" "$log" "${sigs[@]}")
-codec_py=$("$PY" "$root/bench/codec_cantools.py" "$dbc" "$log" 200000)
+codec_ours="all_ns_per_frame=0 three_ns_per_frame=0"
+codec_py="all_ns_per_frame=0"
+if [ -x "$codec_bin" ]; then
+    codec_ours=$("$codec_bin" "$dbc" "$log" "${sigs[@]}")
+    codec_py=$("$PY" "$root/bench/codec_cantools.py" "$dbc" "$log" 200000)
+fi
 
 size=$(stat -c %s "$log")
 "$PY" - "$N" "$size" "$t_ours" "$t_py" "$t_long" "$t_ctd" "$codec_ours" "$codec_py" "$t_l2a" \
@@ -119,11 +159,12 @@ if blf_o[0]:
 print("every signal (long CSV / cantools text)")
 row("  canekf decode --layout long", long_, long_)
 row("  cantools decode --single-line", ctd, long_)
-print("codec only, frames in memory (every signal of each frame)")
 x, y = float(co["all_ns_per_frame"]), float(cp["all_ns_per_frame"])
-print(f"  {'canekf Database::decode_all':44}{x:>9.1f} ns/frame{'':>5}{1.0:>7.1f}x")
-print(f"  {'cantools db.decode_message':44}{y:>9.1f} ns/frame{'':>5}{y / x:>7.1f}x")
-print(f"  (canekf, the three chosen signals only: {float(co['three_ns_per_frame']):.1f} ns/frame incl. id lookup)")
+if x:
+    print("codec only, frames in memory (every signal of each frame)")
+    print(f"  {'canekf Database::decode_all':44}{x:>9.1f} ns/frame{'':>5}{1.0:>7.1f}x")
+    print(f"  {'cantools db.decode_message':44}{y:>9.1f} ns/frame{'':>5}{y / x:>7.1f}x")
+    print(f"  (canekf, the three chosen signals only: {float(co['three_ns_per_frame']):.1f} ns/frame incl. id lookup)")
 r = lambda p, o, k: p[k] / max(o[k], 1)
 print("\nratios (peer / canekf, same run; wall time, and CPU time in brackets):")
 print(f"  candump: python-can + cantools {r(py, ours, 0):6.1f}x ({r(py, ours, 1):.1f}x)   --jobs 1: {r(py, one, 0):.1f}x ({r(py, one, 1):.1f}x)   (target >= 100x)")
@@ -134,3 +175,16 @@ if blf_o[0]:
 print(f"  candump: can-utils log2asc      {r(l2a, ours, 0):6.1f}x ({r(l2a, ours, 1):.1f}x)   --jobs 1: {r(l2a, one, 0):.1f}x ({r(l2a, one, 1):.1f}x)   (target >= 10x)")
 print(f"  one big file on 2 cores: --jobs 1 / --jobs 2 wall {r(one, ours, 0):.2f}x")
 PYEOF
+if ((${#vs_rows[@]})); then
+    echo
+    echo "this build against BEFORE=$BEFORE (same inputs, outputs byte-identical; best of $RUNS)"
+    printf '%-34s%10s%10s%9s%10s%10s%9s\n' "" "wall [s]" "BEFORE" "ratio" "cpu [s]" "BEFORE" "ratio"
+    for row in "${vs_rows[@]}"; do
+        IFS='|' read -r name a b <<<"$row"
+        read -r aw ac <<<"$a"
+        read -r bw bc <<<"$b"
+        awk -v n="$name" -v aw="$aw" -v ac="$ac" -v bw="$bw" -v bc="$bc" 'BEGIN {
+            printf "%-34s%10.3f%10.3f%8.3fx%10.3f%10.3f%8.3fx\n", "  " n, aw / 1e9, bw / 1e9, aw / bw, ac / 1e9, bc / 1e9, ac / bc
+        }'
+    done
+fi

@@ -167,6 +167,24 @@ fn assert_same(what: &str, a: &[Msg], b: &[Msg]) {
     assert!(a.len() >= 20, "{what}: only {} frames", a.len());
 }
 
+/// can-utils' `log2asc` / `asc2log`: `TOOL -I INPUT -O OUTPUT EXTRA…`, which must succeed.
+fn can_utils(tool: &str, input: &Path, output: &Path, extra: &[&str]) {
+    let out = Command::new(tool)
+        .arg("-I")
+        .arg(input)
+        .arg("-O")
+        .arg(output)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{tool} {}: {}",
+        input.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 fn interop_set() -> PathBuf {
     root().join("tests/data/candump/interop.candump")
 }
@@ -267,18 +285,7 @@ fn can_utils_log2asc_and_asc2log_agree() {
     let reference = by_appearance(read_canekf(&d("ours.log"), false));
 
     // log2asc reads the candump file canekf wrote; canekf reads log2asc's ASC.
-    let st = Command::new("log2asc")
-        .args([
-            "-I",
-            d("ours.log").to_str().unwrap(),
-            "-O",
-            d("l2a.asc").to_str().unwrap(),
-            "can0",
-            "can1",
-        ])
-        .status()
-        .unwrap();
-    assert!(st.success());
+    can_utils("log2asc", &d("ours.log"), &d("l2a.asc"), &["can0", "can1"]);
     assert_same(
         "log2asc output read by canekf",
         &reference,
@@ -292,16 +299,7 @@ fn can_utils_log2asc_and_asc2log_agree() {
     );
 
     // asc2log reads the ASC canekf wrote; canekf reads asc2log's candump file.
-    let out = Command::new("asc2log")
-        .args([
-            "-I",
-            d("ours.asc").to_str().unwrap(),
-            "-O",
-            d("a2l.log").to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(out.status.success());
+    can_utils("asc2log", &d("ours.asc"), &d("a2l.log"), &[]);
     assert_same(
         "asc2log output read by canekf",
         &reference,
@@ -355,16 +353,7 @@ fn asc_with_interface_name_comments_is_read_by_peers() {
         );
     }
     if have_tool("asc2log") {
-        let st = Command::new("asc2log")
-            .args([
-                "-I",
-                d("named.asc").to_str().unwrap(),
-                "-O",
-                d("a2l.log").to_str().unwrap(),
-            ])
-            .output()
-            .unwrap();
-        assert!(st.status.success());
+        can_utils("asc2log", &d("named.asc"), &d("a2l.log"), &[]);
         assert_same(
             "asc2log on named ASC",
             &reference,

@@ -22,12 +22,11 @@ struct Read {
     pre: Prefiltered,
 }
 
-fn read(path: &str, threads: usize, chunk: usize, filter: Option<&IdFilter>) -> Read {
-    let mut r = Reader::open(path).unwrap();
+/// Read `r` to the end with the id `filter` (if any).
+fn read_all(r: &mut impl FrameReader, filter: Option<&IdFilter>) -> Read {
     if let Some(f) = filter {
         r.set_id_filter(f.clone());
     }
-    r.set_threads_and_chunk(threads, chunk);
     let items = r.by_ref().map(|i| i.map_err(|e| e.to_string())).collect();
     Read {
         items,
@@ -35,6 +34,12 @@ fn read(path: &str, threads: usize, chunk: usize, filter: Option<&IdFilter>) -> 
         skipped: r.skipped_lines(),
         pre: r.prefiltered(),
     }
+}
+
+fn read(path: &str, threads: usize, chunk: usize, filter: Option<&IdFilter>) -> Read {
+    let mut r = Reader::open(path).unwrap();
+    r.set_threads_and_chunk(threads, chunk);
+    read_all(&mut r, filter)
 }
 
 /// One line of a test log (without its line ending).
@@ -72,10 +77,17 @@ fn line() -> impl Strategy<Value = Vec<u8>> {
     ]
 }
 
-fn write_log(lines: &[Vec<u8>], crlf: &[bool], last_newline: bool) -> tempfile::NamedTempFile {
-    let mut f = tempfile::Builder::new().suffix(".log").tempfile().unwrap();
-    // A first frame line so that the reader settles on log format, then the rest.
-    f.write_all(b"(0000000000.000000) can0 100#00\n").unwrap();
+/// A temporary file: `first`, then `lines`, line `i` ended by CRLF when `crlf[i % len]`, the
+/// last one without a line ending unless `last_newline`.
+fn write_lines(
+    suffix: &str,
+    first: &[u8],
+    lines: &[Vec<u8>],
+    crlf: &[bool],
+    last_newline: bool,
+) -> tempfile::NamedTempFile {
+    let mut f = tempfile::Builder::new().suffix(suffix).tempfile().unwrap();
+    f.write_all(first).unwrap();
     for (i, l) in lines.iter().enumerate() {
         f.write_all(l).unwrap();
         if i + 1 < lines.len() || last_newline {
@@ -85,6 +97,12 @@ fn write_log(lines: &[Vec<u8>], crlf: &[bool], last_newline: bool) -> tempfile::
     }
     f.flush().unwrap();
     f
+}
+
+fn write_log(lines: &[Vec<u8>], crlf: &[bool], last_newline: bool) -> tempfile::NamedTempFile {
+    // A first frame line so that the reader settles on log format, then the rest.
+    let first = b"(0000000000.000000) can0 100#00\n";
+    write_lines(".log", first, lines, crlf, last_newline)
 }
 
 proptest! {
@@ -157,20 +175,22 @@ fn warnings(stderr: &[u8]) -> String {
         .join("\n")
 }
 
-#[test]
-fn decode_on_two_threads_writes_what_one_writes() {
-    let log = big_log();
-    let path = log.path().to_str().unwrap();
-    for extra in [
-        &[
-            "--signal",
-            "WheelSpeeds.WheelSpeed_FL",
-            "--signal",
-            "Brake.BrakePressure",
-        ][..],
-        &["--layout", "long"][..],
-        &["--message", "WheelSpeeds", "--fill", "empty", "--relative"][..],
-    ] {
+/// Two signals to a wide CSV, and the long layout.
+const DECODES: [&[&str]; 2] = [
+    &[
+        "--signal",
+        "WheelSpeeds.WheelSpeed_FL",
+        "--signal",
+        "Brake.BrakePressure",
+    ],
+    &["--layout", "long"],
+];
+
+/// `canekf decode PATH --jobs 1` and `--jobs 2` with each of `extras`: the same output byte for
+/// byte (over 100 kB of it), the same warnings and rejected lines (the summary line's time
+/// aside), and the rejected lines reported with the line numbers in `at`.
+fn assert_jobs_agree(path: &str, extras: &[&[&str]], at: &[&str]) {
+    for extra in extras {
         let one = decode_jobs(path, "1", extra);
         let two = decode_jobs(path, "2", extra);
         assert!(
@@ -179,16 +199,26 @@ fn decode_on_two_threads_writes_what_one_writes() {
             one.stdout.len()
         );
         assert!(one.stdout == two.stdout, "{extra:?}: outputs differ");
-        // Warnings and rejected lines alike (the summary line's time aside).
         assert_eq!(warnings(&one.stderr), warnings(&two.stderr), "{extra:?}");
-        // The rejected lines are reported with their line numbers far into the file: after 6
-        // copies of the 494-line sample, and after 43 copies and one rejected line.
         let err = warnings(&one.stderr);
-        assert!(
-            err.contains(":2965: ") && err.contains(":21244: "),
-            "{extra:?}: {err}"
-        );
+        for a in at {
+            assert!(err.contains(a), "{extra:?}: no `{a}` in {err}");
+        }
     }
+}
+
+#[test]
+fn decode_on_two_threads_writes_what_one_writes() {
+    let log = big_log();
+    let path = log.path().to_str().unwrap();
+    let wide = &["--message", "WheelSpeeds", "--fill", "empty", "--relative"][..];
+    // The rejected lines far into the file: after 6 copies of the 494-line sample, and after
+    // 43 copies and one rejected line.
+    assert_jobs_agree(
+        path,
+        &[DECODES[0], DECODES[1], wide],
+        &[":2965: ", ":21244: "],
+    );
 }
 
 // ------------------------------------------------------------------------------------------
@@ -204,18 +234,9 @@ struct AscRead {
 
 fn read_asc(path: &str, threads: usize, chunk: usize, filter: Option<&IdFilter>) -> AscRead {
     let mut r = asc::Reader::open(path).unwrap();
-    if let Some(f) = filter {
-        r.set_id_filter(f.clone());
-    }
     r.set_threads_and_chunk(threads, chunk);
-    let items = r.by_ref().map(|i| i.map_err(|e| e.to_string())).collect();
     AscRead {
-        read: Read {
-            items,
-            bytes: r.bytes_read(),
-            skipped: r.skipped_lines(),
-            pre: r.prefiltered(),
-        },
+        read: read_all(&mut r, filter),
         foreign: r.unrecognised_lines(),
         names: ["1", "2", "3"]
             .iter()
@@ -324,14 +345,7 @@ proptest! {
         let mut all = header;
         all.push(b"   0.000000 1  100             Rx   d 1 00".to_vec());
         all.extend(lines);
-        let mut f = tempfile::Builder::new().suffix(".asc").tempfile().unwrap();
-        for (i, l) in all.iter().enumerate() {
-            f.write_all(l).unwrap();
-            if i + 1 < all.len() || last_newline {
-                f.write_all(if crlf[i % crlf.len()] { b"\r\n" } else { b"\n" }).unwrap();
-            }
-        }
-        f.flush().unwrap();
+        let f = write_lines(".asc", b"", &all, &crlf, last_newline);
         let path = f.path().to_str().unwrap();
         let mut filter = IdFilter::new(u32::MAX);
         for id in (0..0x800).step_by(3) {
@@ -377,31 +391,8 @@ fn asc_decode_on_two_threads_writes_what_one_writes() {
     std::fs::write(&asc_path, bad).unwrap();
     let _cleanup = Cleanup(asc_path.clone());
     let path = asc_path.to_str().unwrap();
-    for extra in [
-        &[
-            "--signal",
-            "WheelSpeeds.WheelSpeed_FL",
-            "--signal",
-            "Brake.BrakePressure",
-        ][..],
-        &["--layout", "long"][..],
-    ] {
-        let one = decode_jobs(path, "1", extra);
-        let two = decode_jobs(path, "2", extra);
-        assert!(
-            one.stdout.len() > 100_000,
-            "{extra:?}: {} bytes",
-            one.stdout.len()
-        );
-        assert!(one.stdout == two.stdout, "{extra:?}: outputs differ");
-        assert_eq!(warnings(&one.stderr), warnings(&two.stderr), "{extra:?}");
-        // The rejected lines keep their numbers: the 4002nd and 13004th line of the file.
-        let err = warnings(&one.stderr);
-        assert!(
-            err.contains(".asc:4002: ") && err.contains(".asc:13004: "),
-            "{extra:?}: {err}"
-        );
-    }
+    // The rejected lines keep their numbers: the 4002nd and 13004th line of the file.
+    assert_jobs_agree(path, &DECODES, &[".asc:4002: ", ".asc:13004: "]);
 }
 
 /// Removes a file when dropped.

@@ -20,8 +20,8 @@
 
 use super::candump::{Channels, FD_LENGTHS, POW10, days_from_civil, nibble, seconds_to_ns};
 use super::input::{IdFilter, Prefiltered};
-use super::lines::LineSource;
-use super::parallel::{self, CHUNK, ChunkParser, ChunkedReader, Item, Next, Parsed as Chunk};
+use super::lines::{LineSource, Outcome, split_tokens};
+use super::parallel::{self, ChunkParser, Parsed as Chunk, Split};
 use crate::error::{LineError, Result};
 use crate::frame::{Direction, Frame, FrameKind, MAX_DATA, Record};
 use std::collections::HashMap;
@@ -424,20 +424,11 @@ pub struct Reader {
     st: State,
     filter: Option<IdFilter>,
     pre: Prefiltered,
-    /// Threads for the rest of a large file once its first event line has been read, and
-    /// the bytes per chunk.
-    threads: usize,
-    chunk: usize,
-    /// The chunked reader of the rest, once started, and the settings at the split (those
-    /// its workers read every chunk with).
-    par: Option<ChunkedReader>,
+    /// The rest of a large file on several threads once its first event line has been read,
+    /// and the settings at the split (those its workers read every chunk with).
+    split: Split,
     split_at: Option<Settings>,
-    par_tried: bool,
 }
-
-/// A file is split across threads only when at least this many chunks of it are still to be
-/// read.
-const PARALLEL_MIN_CHUNKS: u64 = 4;
 
 /// What the header lines (and, with relative times, the earlier events) have set: everything
 /// the reading of an event line depends on besides the line itself.
@@ -466,14 +457,6 @@ struct State {
     fast: bool,
 }
 
-/// What one line gave.
-enum Out {
-    Nothing,
-    Record(Record),
-    /// A rejected line: what was wrong.
-    Error(String),
-}
-
 const RANGE: &str = "timestamp out of range";
 
 impl Reader {
@@ -495,57 +478,42 @@ impl Reader {
             }),
             filter: None,
             pre: Prefiltered::default(),
-            threads: 1,
-            chunk: CHUNK,
-            par: None,
+            split: Split::default(),
             split_at: None,
-            par_tried: false,
         }
     }
 
     /// Parse the rest of a large file on `n` worker threads (see [`super::parallel`]): the
     /// records, rejected lines and counts are those of one thread. Only a regular file with at
-    /// least four chunks ([`CHUNK`]) still to read after its first event line is split, and
-    /// only when its times are absolute (`timestamps relative` is read on one thread).
+    /// least four chunks ([`CHUNK`](parallel::CHUNK)) still to read after its first event line
+    /// is split, and only when its times are absolute (`timestamps relative` is read on one
+    /// thread).
     pub fn set_threads(&mut self, n: usize) {
-        self.threads = n.max(1);
+        self.split.set_threads(n);
     }
 
     /// [`set_threads`](Self::set_threads) with chunks of `bytes` (at least 1) instead of
-    /// [`CHUNK`]: for tests that put chunk boundaries everywhere.
+    /// [`CHUNK`](parallel::CHUNK): for tests that put chunk boundaries everywhere.
     pub fn set_threads_and_chunk(&mut self, n: usize, bytes: usize) {
-        self.threads = n.max(1);
-        self.chunk = bytes.max(1);
+        self.split.set_threads(n);
+        self.split.set_chunk(bytes);
     }
 
+    /// After the first event line: hand the rest to the workers (see
+    /// [`set_threads`](Self::set_threads)), with the settings read so far.
     fn maybe_split(&mut self) {
-        self.par_tried = true;
-        if self.st.set.relative {
-            return;
-        }
-        let left = self
-            .src
-            .total_bytes()
-            .map_or(0, |t| t.saturating_sub(self.src.bytes_read()));
-        if left < PARALLEL_MIN_CHUNKS * self.chunk as u64 {
-            return;
-        }
-        let lines = self.src.line_number();
-        let inner = self.src.take_inner();
-        let filter = self.filter.clone();
-        let start = self.st.set.clone();
-        self.split_at = Some(start.clone());
-        self.par = Some(ChunkedReader::start(
-            inner,
-            self.threads,
-            self.chunk,
-            lines,
-            || AscChunks {
-                start: start.clone(),
-                st: State::new(start.clone()),
+        let set = &self.st.set;
+        let filter = &self.filter;
+        if self
+            .split
+            .start_once(&mut self.src, !set.relative, || AscChunks {
+                start: set.clone(),
+                st: State::new(set.clone()),
                 filter: filter.clone(),
-            },
-        ));
+            })
+        {
+            self.split_at = Some(set.clone());
+        }
     }
 
     fn next_split(&mut self) -> Option<<Self as Iterator>::Item> {
@@ -553,22 +521,12 @@ impl Reader {
             src,
             st,
             filter,
-            par,
+            split,
             split_at,
             ..
         } = self;
-        let (par, start) = (par.as_mut()?, split_at.as_ref()?);
-        let next = par.next_item_with(&mut |p| reconcile(st, start, filter.as_ref(), p))?;
-        Some(match next {
-            Next::Record(r) => Ok(r),
-            Next::Rejected {
-                line,
-                complete,
-                msg,
-            } => Err(src.error(line, complete, msg)),
-            Next::Overlong(line) => Err(src.overlong(line)),
-            Next::ReadError(e) => Err(src.error(par.lines() + 1, true, format!("read error: {e}"))),
-        })
+        let start = split_at.as_ref()?;
+        split.next(src, &mut |p| reconcile(st, start, filter.as_ref(), p))
     }
 }
 
@@ -598,15 +556,8 @@ impl ChunkParser for AscChunks {
     }
 
     fn line(&mut self, text: &[u8], number: u64, complete: bool, out: &mut Chunk) {
-        match self.st.line(text, self.filter.as_ref(), &mut out.pre) {
-            Out::Nothing => {}
-            Out::Record(r) => out.items.push(Item::Record(r)),
-            Out::Error(msg) => out.items.push(Item::Rejected {
-                line: number,
-                complete,
-                msg,
-            }),
-        }
+        let o = self.st.line(text, self.filter.as_ref(), &mut out.pre);
+        out.push(o, number, complete);
     }
 
     fn end_chunk(&mut self, out: &mut Chunk) {
@@ -638,18 +589,10 @@ fn reconcile(st: &mut State, start: &Settings, filter: Option<&IdFilter>, p: &mu
     p.skipped = 0;
     p.pre = Prefiltered::default();
     let raw = std::mem::take(&mut p.raw);
-    let (items, pre) = (&mut p.items, &mut p.pre);
-    parallel::for_each_line(&raw, p.last, |text, number, complete| match text {
-        Some(text) => match st.line(text, filter, pre) {
-            Out::Nothing => {}
-            Out::Record(r) => items.push(Item::Record(r)),
-            Out::Error(msg) => items.push(Item::Rejected {
-                line: number,
-                complete,
-                msg,
-            }),
-        },
-        None => items.push(Item::Overlong(number)),
+    let last = p.last;
+    parallel::parse_lines(&raw, last, p, |text, number, complete, out| {
+        let o = st.line(text, filter, &mut out.pre);
+        out.push(o, number, complete);
     });
 }
 
@@ -676,7 +619,7 @@ impl Settings {
 impl State {
     /// Read one line (without its line ending). Frames the id `filter` does not want are
     /// noted in `pre` and skipped.
-    fn line(&mut self, text: &[u8], filter: Option<&IdFilter>, pre: &mut Prefiltered) -> Out {
+    fn line(&mut self, text: &[u8], filter: Option<&IdFilter>, pre: &mut Prefiltered) -> Outcome {
         // The common classic data frame line by bytes, up to its kind field.
         let head = if self.fast {
             fast_head(text, self.set.base)
@@ -689,19 +632,19 @@ impl State {
                 let mut toks: [&[u8]; 100] = [b""; 100];
                 let (n, i) = split_tokens(text, 0, &mut toks, 0, 1);
                 if n == 0 {
-                    return Out::Nothing;
+                    return Outcome::Nothing;
                 }
                 match event_time(toks[0]) {
                     None => {
                         let (n, _) = split_tokens(text, i, &mut toks, n, 100);
                         return match self.header(&toks[..n]) {
-                            Ok(()) => Out::Nothing,
-                            Err(msg) => Out::Error(msg),
+                            Ok(()) => Outcome::Nothing,
+                            Err(msg) => Outcome::Rejected(msg),
                         };
                     }
                     Some(None) => {
                         self.events = true;
-                        return Out::Error(RANGE.into());
+                        return Outcome::Rejected(RANGE.into());
                     }
                     Some(Some(t)) => t,
                 }
@@ -715,7 +658,7 @@ impl State {
                     set.last_event = sum;
                     sum
                 }
-                None => return Out::Error(RANGE.into()),
+                None => return Outcome::Rejected(RANGE.into()),
             }
         } else {
             t
@@ -727,16 +670,15 @@ impl State {
                 && !f.wants(h.id, h.ext)
             {
                 pre.saw(t_ns, true);
-                return Out::Nothing;
+                return Outcome::Nothing;
             }
             if let Some(frame) = fast_data(text, h.rest, set.base, h.id, h.ext) {
                 if filter.is_some() {
                     pre.saw(t_ns, false);
                 }
-                let mut buf = itoa(h.ch);
-                return Out::Record(Record {
+                return Outcome::Record(Record {
                     t_ns,
-                    channel: self.chans.get(buf.as_str_mut()),
+                    channel: self.chans.number(h.ch),
                     frame,
                     dir: Some(h.dir),
                 });
@@ -752,7 +694,7 @@ impl State {
         t: i64,
         filter: Option<&IdFilter>,
         pre: &mut Prefiltered,
-    ) -> Out {
+    ) -> Outcome {
         let mut toks: [&[u8]; 100] = [b""; 100];
         // The first five tokens (time, channel, id, direction, kind) first: enough to skip
         // a frame the id filter does not want before the rest of the line is split.
@@ -764,35 +706,30 @@ impl State {
             && !f.wants(id, ext)
         {
             pre.saw(t_ns, true);
-            return Out::Nothing;
+            return Outcome::Nothing;
         }
         let (n, _) = split_tokens(text, i, &mut toks, n, 100);
         match parse_event(&toks[..n], self.set.base) {
             Ok(Event::Other) => {
                 self.skipped += 1;
-                Out::Nothing
+                Outcome::Nothing
             }
             Ok(Event::Frame { ch, frame, dir }) => {
                 let Ok(t_ns) = t_ns else {
-                    return Out::Error(RANGE.into());
+                    return Outcome::Rejected(RANGE.into());
                 };
                 // Lines the id check above leaves to the full parse (error frames).
-                if let Some(f) = filter {
-                    let wanted = f.wants(frame.id, frame.extended);
-                    pre.saw(t_ns, !wanted);
-                    if !wanted {
-                        return Out::Nothing;
-                    }
+                if !pre.admit(filter, t_ns, &frame) {
+                    return Outcome::Nothing;
                 }
-                let mut buf = itoa(ch);
-                Out::Record(Record {
+                Outcome::Record(Record {
                     t_ns,
-                    channel: self.chans.get(buf.as_str_mut()),
+                    channel: self.chans.number(ch),
                     frame,
                     dir,
                 })
             }
-            Err(msg) => Out::Error(msg),
+            Err(msg) => Outcome::Rejected(msg),
         }
     }
 
@@ -881,28 +818,21 @@ impl Iterator for Reader {
     type Item = std::result::Result<Record, LineError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        if self.par.is_some() {
-            return self.next_split();
-        }
-        if self.threads > 1 && self.st.events && !self.par_tried {
+        if !self.split.active() && self.st.events {
             self.maybe_split();
-            if self.par.is_some() {
-                return self.next_split();
-            }
+        }
+        if self.split.active() {
+            return self.next_split();
         }
         loop {
             let line = match self.src.next_line()? {
                 Ok(l) => l,
-                Err(e) => return Some(Err(self.src.read_error(&e))),
+                Err(e) => return Some(Err(e)),
             };
             let (number, complete) = (line.number, line.complete);
-            if line.overlong {
-                return Some(Err(self.src.overlong(number)));
-            }
-            match self.st.line(line.text, self.filter.as_ref(), &mut self.pre) {
-                Out::Nothing => continue,
-                Out::Record(r) => return Some(Ok(r)),
-                Out::Error(msg) => return Some(Err(self.src.error(number, complete, msg))),
+            let o = self.st.line(line.text, self.filter.as_ref(), &mut self.pre);
+            if let Some(r) = self.src.outcome(o, number, complete) {
+                return Some(r);
             }
         }
     }
@@ -1106,31 +1036,6 @@ fn fast_data(text: &[u8], mut i: usize, base: Base, id: u32, ext: bool) -> Optio
     Some(f)
 }
 
-/// Split `text` from byte `i` into whitespace-separated tokens, stored from `toks[n]` on until
-/// `toks` holds `limit`; returns the new count and where the split stopped.
-fn split_tokens<'a>(
-    text: &'a [u8],
-    mut i: usize,
-    toks: &mut [&'a [u8]; 100],
-    mut n: usize,
-    limit: usize,
-) -> (usize, usize) {
-    while i < text.len() && n < limit {
-        while i < text.len() && text[i].is_ascii_whitespace() {
-            i += 1;
-        }
-        let start = i;
-        while i < text.len() && !text[i].is_ascii_whitespace() {
-            i += 1;
-        }
-        if i > start {
-            toks[n] = &text[start..i];
-            n += 1;
-        }
-    }
-    (n, i)
-}
-
 /// The id of a classic or CAN FD frame line from its first five tokens, when [`parse_event`]
 /// would read the line as a frame with that id (`None` for every other line: those are parsed
 /// in full).
@@ -1150,54 +1055,24 @@ fn frame_id(tok: &[&[u8]], base: Base) -> Option<(u32, bool)> {
     }
 }
 
-/// A tiny stack-formatted decimal (channel numbers) to avoid an allocation per line.
-struct Itoa {
-    buf: [u8; 10],
-    start: usize,
-}
-
-impl Itoa {
-    fn as_str_mut(&mut self) -> &str {
-        std::str::from_utf8(&self.buf[self.start..]).unwrap_or("0")
-    }
-}
-
-fn itoa(mut v: u32) -> Itoa {
-    let mut buf = [0u8; 10];
-    let mut i = buf.len();
-    loop {
-        i -= 1;
-        buf[i] = b'0' + (v % 10) as u8;
-        v /= 10;
-        if v == 0 {
-            break;
-        }
-    }
-    Itoa { buf, start: i }
-}
-
 impl super::FrameReader for Reader {
     fn set_id_filter(&mut self, filter: IdFilter) {
         self.filter = Some(filter);
     }
     fn prefiltered(&self) -> Prefiltered {
-        let mut p = self.pre;
-        if let Some(par) = &self.par {
-            parallel::merge(&mut p, &par.prefiltered());
-        }
-        p
+        self.split.prefiltered(self.pre)
     }
     fn set_threads(&mut self, n: usize) {
         Reader::set_threads(self, n);
     }
     fn bytes_read(&self) -> u64 {
-        self.src.bytes_read() + self.par.as_ref().map_or(0, ChunkedReader::bytes)
+        self.src.bytes_read() + self.split.bytes()
     }
     fn total_bytes(&self) -> Option<u64> {
         self.src.total_bytes()
     }
     fn skipped_lines(&self) -> u64 {
-        self.st.skipped + self.par.as_ref().map_or(0, ChunkedReader::skipped)
+        self.st.skipped + self.split.skipped()
     }
     fn unrecognised_lines(&self) -> u64 {
         self.st.foreign
@@ -1665,10 +1540,10 @@ mod tests {
             let (mut fast, mut slow) = (State::new(set.clone()), State::new(set));
             slow.fast = false;
             let (mut pf, mut ps) = (Prefiltered::default(), Prefiltered::default());
-            let show = |o: Out| match o {
-                Out::Nothing => "nothing".to_string(),
-                Out::Record(r) => format!("{r:?}"),
-                Out::Error(m) => m,
+            let show = |o: Outcome| match o {
+                Outcome::Nothing => "nothing".to_string(),
+                Outcome::Record(r) => format!("{r:?}"),
+                Outcome::Rejected(m) => m,
             };
             for l in &lines {
                 let a = show(fast.line(l.as_bytes(), f, &mut pf));

@@ -253,8 +253,6 @@ pub struct Reader {
     /// next.
     inflater: Decompress,
     zin: Vec<u8>,
-    /// The channel of the last frame and its interned name.
-    last_chan: Option<(u32, Arc<str>)>,
 }
 
 impl Reader {
@@ -325,7 +323,6 @@ impl Reader {
             pre: Prefiltered::default(),
             inflater: Decompress::new(true),
             zin: Vec::new(),
-            last_chan: None,
         })
     }
 
@@ -352,7 +349,6 @@ impl Reader {
             pre: Prefiltered::default(),
             inflater: Decompress::new(true),
             zin: Vec::new(),
-            last_chan: None,
         }
     }
 
@@ -833,14 +829,7 @@ impl Reader {
                 {
                     return Parsed::Unwanted(t_ns);
                 }
-                let channel = match &self.last_chan {
-                    Some((c, name)) if *c == ch => name.clone(),
-                    _ => {
-                        let name = self.chans.get(itoa(ch).as_str());
-                        self.last_chan = Some((ch, name.clone()));
-                        name
-                    }
-                };
+                let channel = self.chans.number(ch);
                 Parsed::Frame(Record {
                     t_ns,
                     channel,
@@ -1117,32 +1106,6 @@ fn read_full(r: &mut dyn Read, buf: &mut [u8]) -> io::Result<usize> {
         }
     }
     Ok(n)
-}
-
-/// A stack-formatted channel number (no allocation per frame).
-struct Itoa {
-    buf: [u8; 10],
-    start: usize,
-}
-
-impl Itoa {
-    fn as_str(&mut self) -> &str {
-        std::str::from_utf8(&self.buf[self.start..]).unwrap_or("0")
-    }
-}
-
-fn itoa(mut v: u32) -> Itoa {
-    let mut buf = [0u8; 10];
-    let mut i = buf.len();
-    loop {
-        i -= 1;
-        buf[i] = b'0' + (v % 10) as u8;
-        v /= 10;
-        if v == 0 {
-            break;
-        }
-    }
-    Itoa { buf, start: i }
 }
 
 impl Iterator for Reader {

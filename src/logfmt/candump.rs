@@ -25,8 +25,8 @@
 //! hex, FD as `##` plus the flag nibble with FDF set (as can-utils ≥ 2025.01 does).
 
 use super::input::{IdFilter, Prefiltered};
-use super::lines::{LineSource, excerpt};
-use super::parallel::{self, CHUNK, ChunkParser, ChunkedReader, Item, Next, Parsed as Chunk};
+use super::lines::{LineSource, Outcome, excerpt};
+use super::parallel::{ChunkParser, Parsed as Chunk, Split};
 use crate::error::{LineError, Result};
 use crate::frame::{Direction, Frame, FrameKind, MAX_DATA, Record};
 use nom::IResult;
@@ -670,20 +670,54 @@ pub fn parse_screen_line(line: &[u8], now_ns: u64) -> std::result::Result<Parsed
 // ------------------------------------------------------------------------------------------
 // Reader.
 
-/// Interns channel names so that records share one `Arc<str>` per bus.
+/// Interns channel names so that records share one `Arc<str>` per bus (used by every text
+/// reader and the BLF reader).
 #[derive(Default)]
-pub(crate) struct Channels(Vec<Arc<str>>);
+pub(crate) struct Channels {
+    names: Vec<Arc<str>>,
+    /// The channel number last asked of [`number`](Self::number) and its name.
+    last: Option<(u32, Arc<str>)>,
+}
 
 impl Channels {
     pub(crate) fn get(&mut self, name: &str) -> Arc<str> {
-        if let Some(a) = self.0.iter().find(|a| &***a == name) {
+        if let Some(a) = self.names.iter().find(|a| &***a == name) {
             return a.clone();
         }
         let a: Arc<str> = Arc::from(name);
-        if self.0.len() < 256 {
-            self.0.push(a.clone());
+        if self.names.len() < 256 {
+            self.names.push(a.clone());
         }
         a
+    }
+
+    /// [`get`](Self::get) for a numbered channel (ASC, TRC, BLF): the last one's name again,
+    /// else formatted on the stack (no allocation once the channel is known).
+    #[inline]
+    pub(crate) fn number(&mut self, n: u32) -> Arc<str> {
+        if let Some((last, name)) = &self.last
+            && *last == n
+        {
+            return name.clone();
+        }
+        let name = self.format_number(n);
+        self.last = Some((n, name.clone()));
+        name
+    }
+
+    fn format_number(&mut self, n: u32) -> Arc<str> {
+        let mut buf = [0u8; 10];
+        let mut i = buf.len();
+        let mut v = n;
+        loop {
+            i -= 1;
+            buf[i] = b'0' + (v % 10) as u8;
+            v /= 10;
+            if v == 0 {
+                break;
+            }
+        }
+        self.get(std::str::from_utf8(&buf[i..]).unwrap_or("0"))
     }
 }
 
@@ -705,18 +739,9 @@ pub struct Reader {
     foreign: u64,
     filter: Option<IdFilter>,
     pre: Prefiltered,
-    /// Threads for the rest of a large log once it is known to be in log format, and the
-    /// bytes per chunk.
-    threads: usize,
-    chunk: usize,
-    /// The chunked reader of the rest, once started.
-    par: Option<ChunkedReader>,
-    par_tried: bool,
+    /// The rest of a large log on several threads once it is known to be in log format.
+    split: Split,
 }
-
-/// A log is split across threads only when at least this many chunks of it are still to be
-/// read.
-const PARALLEL_MIN_CHUNKS: u64 = 4;
 
 impl Reader {
     /// Open a file (`-` = standard input).
@@ -734,68 +759,23 @@ impl Reader {
             foreign: 0,
             filter: None,
             pre: Prefiltered::default(),
-            threads: 1,
-            chunk: CHUNK,
-            par: None,
-            par_tried: false,
+            split: Split::default(),
         }
     }
 
     /// Parse the rest of a large log-format file on `n` worker threads (see
     /// [`super::parallel`]): the records, rejected lines and counts are those of one thread.
-    /// Only a regular file with at least four chunks ([`CHUNK`]) still to read is split, and
+    /// Only a regular file with at least four chunks ([`super::parallel::CHUNK`]) still to read is split, and
     /// only after its first frame line has shown it is in log (not screen) format.
     pub fn set_threads(&mut self, n: usize) {
-        self.threads = n.max(1);
+        self.split.set_threads(n);
     }
 
     /// [`set_threads`](Self::set_threads) with chunks of `bytes` (at least 1) instead of
-    /// [`CHUNK`]: for tests that put chunk boundaries everywhere.
+    /// [`super::parallel::CHUNK`]: for tests that put chunk boundaries everywhere.
     pub fn set_threads_and_chunk(&mut self, n: usize, bytes: usize) {
-        self.threads = n.max(1);
-        self.chunk = bytes.max(1);
-    }
-
-    fn maybe_split(&mut self) {
-        self.par_tried = true;
-        let left = self
-            .src
-            .total_bytes()
-            .map_or(0, |t| t.saturating_sub(self.src.bytes_read()));
-        if left < PARALLEL_MIN_CHUNKS * self.chunk as u64 {
-            return;
-        }
-        let lines = self.src.line_number();
-        let inner = self.src.take_inner();
-        let filter = self.filter.clone();
-        self.par = Some(ChunkedReader::start(
-            inner,
-            self.threads,
-            self.chunk,
-            lines,
-            || LogChunks {
-                filter: filter.clone(),
-                chans: Channels::default(),
-            },
-        ));
-    }
-
-    fn next_split(&mut self) -> Option<<Self as Iterator>::Item> {
-        let par = self.par.as_mut()?;
-        Some(match par.next_item()? {
-            Next::Record(r) => Ok(r),
-            Next::Rejected {
-                line,
-                complete,
-                msg,
-            } => Err(self.src.error(line, complete, msg)),
-            Next::Overlong(line) => Err(self.src.overlong(line)),
-            Next::ReadError(e) => {
-                Err(self
-                    .src
-                    .error(par.lines() + 1, true, format!("read error: {e}")))
-            }
-        })
+        self.split.set_threads(n);
+        self.split.set_chunk(bytes);
     }
 }
 
@@ -808,42 +788,62 @@ struct LogChunks {
 
 impl ChunkParser for LogChunks {
     fn line(&mut self, text: &[u8], number: u64, complete: bool, out: &mut Chunk) {
-        if text.first() != Some(&b'(') {
-            out.skipped += u64::from(!text.trim_ascii().is_empty());
-            return;
-        }
-        let p = match fast_log_line(text, self.filter.as_ref()) {
-            Some(LogLine::Skipped(t)) => {
-                out.pre.saw(t, true);
-                return;
-            }
-            Some(LogLine::Frame(p)) => p,
-            None => match parse_log_line(text) {
-                Ok(p) => p,
-                Err(msg) => {
-                    out.items.push(Item::Rejected {
-                        line: number,
-                        complete,
-                        msg,
-                    });
-                    return;
-                }
-            },
-        };
-        if let Some(f) = &self.filter {
-            let wanted = f.wants(p.frame.id, p.frame.extended);
-            out.pre.saw(p.t_ns, !wanted);
-            if !wanted {
-                return;
-            }
-        }
-        out.items.push(Item::Record(Record {
-            t_ns: p.t_ns,
-            channel: self.chans.get(p.iface),
-            frame: p.frame,
-            dir: p.dir,
-        }));
+        let o = log_mode_line(
+            text,
+            self.filter.as_ref(),
+            &mut self.chans,
+            &mut out.pre,
+            &mut out.skipped,
+        );
+        out.push(o, number, complete);
     }
+}
+
+/// A line of a log known to be in log format, as the reader and the chunk workers read it: a
+/// frame line `(…)`, or a line skipped on purpose (`skipped` counts the non-blank ones).
+fn log_mode_line(
+    text: &[u8],
+    filter: Option<&IdFilter>,
+    chans: &mut Channels,
+    pre: &mut Prefiltered,
+    skipped: &mut u64,
+) -> Outcome {
+    if text.first() != Some(&b'(') {
+        *skipped += u64::from(!text.trim_ascii().is_empty());
+        return Outcome::Nothing;
+    }
+    let p = match fast_log_line(text, filter) {
+        Some(LogLine::Skipped(t)) => {
+            pre.saw(t, true);
+            return Outcome::Nothing;
+        }
+        Some(LogLine::Frame(p)) => p,
+        None => match parse_log_line(text) {
+            Ok(p) => p,
+            Err(msg) => return Outcome::Rejected(msg),
+        },
+    };
+    record(p, filter, chans, pre)
+}
+
+/// The record of a parsed line, unless `filter` does not want it (screen lines and log lines
+/// of the slow path meet the filter here).
+#[inline]
+fn record(
+    p: Parsed<'_>,
+    filter: Option<&IdFilter>,
+    chans: &mut Channels,
+    pre: &mut Prefiltered,
+) -> Outcome {
+    if !pre.admit(filter, p.t_ns, &p.frame) {
+        return Outcome::Nothing;
+    }
+    Outcome::Record(Record {
+        t_ns: p.t_ns,
+        channel: chans.get(p.iface),
+        frame: p.frame,
+        dir: p.dir,
+    })
 }
 
 fn now_ns() -> u64 {
@@ -856,110 +856,97 @@ impl Iterator for Reader {
     type Item = std::result::Result<Record, LineError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        if self.par.is_some() {
-            return self.next_split();
-        }
-        if self.threads > 1 && self.mode == Mode::Log && !self.par_tried {
-            self.maybe_split();
-            if self.par.is_some() {
-                return self.next_split();
-            }
+        if self.split.active()
+            || (self.mode == Mode::Log
+                && self.split.start_once(&mut self.src, true, || LogChunks {
+                    filter: self.filter.clone(),
+                    chans: Channels::default(),
+                }))
+        {
+            return self.split.next(&self.src, &mut |_| {});
         }
         loop {
             let line = match self.src.next_line()? {
                 Ok(l) => l,
-                Err(e) => return Some(Err(self.src.read_error(&e))),
+                Err(e) => return Some(Err(e)),
             };
-            let (number, complete) = (line.number, line.complete);
-            if line.overlong {
-                return Some(Err(self.src.overlong(number)));
-            }
-            let text = line.text;
-            let blank = text.trim_ascii().is_empty();
-            let res = match self.mode {
-                Mode::Log | Mode::Unknown if text.first() == Some(&b'(') => {
-                    match fast_log_line(text, self.filter.as_ref()) {
-                        Some(LogLine::Skipped(t)) => {
-                            self.mode = Mode::Log;
-                            self.pre.saw(t, true);
-                            continue;
-                        }
-                        Some(LogLine::Frame(p)) => {
-                            self.mode = Mode::Log;
-                            Ok(p)
-                        }
-                        None => match parse_log_line(text) {
-                            Ok(p) => {
-                                self.mode = Mode::Log;
-                                Ok(p)
-                            }
-                            Err(e) if self.mode == Mode::Unknown => {
-                                match parse_screen_line(text, 0) {
-                                    Ok(p) => {
-                                        self.mode = Mode::Screen;
-                                        Ok(p)
-                                    }
-                                    Err(_) => Err(e),
-                                }
-                            }
-                            Err(e) => Err(e),
-                        },
-                    }
-                }
+            let (text, number, complete) = (line.text, line.number, line.complete);
+            let filter = self.filter.as_ref();
+            let p = match self.mode {
                 Mode::Log => {
-                    self.skipped += u64::from(!blank);
-                    continue;
-                }
-                _ if blank || matches!(text.first(), Some(b'\t' | b'#')) => {
-                    self.skipped += u64::from(!blank);
-                    continue;
-                }
-                Mode::Unknown => match parse_screen_line(text, now_ns()) {
-                    Ok(p) => {
-                        self.mode = Mode::Screen;
-                        Ok(p)
+                    let o = log_mode_line(
+                        text,
+                        filter,
+                        &mut self.chans,
+                        &mut self.pre,
+                        &mut self.skipped,
+                    );
+                    match self.src.outcome(o, number, complete) {
+                        Some(r) => return Some(r),
+                        None => continue,
                     }
-                    Err(_) => {
-                        self.skipped += 1;
-                        self.foreign += 1;
+                }
+                Mode::Unknown if text.first() == Some(&b'(') => {
+                    match log_mode_line(
+                        text,
+                        filter,
+                        &mut self.chans,
+                        &mut self.pre,
+                        &mut self.skipped,
+                    ) {
+                        Outcome::Rejected(e) => match parse_screen_line(text, 0) {
+                            Ok(p) => {
+                                self.mode = Mode::Screen;
+                                p
+                            }
+                            Err(_) => return Some(Err(self.src.error(number, complete, e))),
+                        },
+                        o => {
+                            self.mode = Mode::Log;
+                            match self.src.outcome(o, number, complete) {
+                                Some(r) => return Some(r),
+                                None => continue,
+                            }
+                        }
+                    }
+                }
+                mode => {
+                    let blank = text.trim_ascii().is_empty();
+                    if blank || matches!(text.first(), Some(b'\t' | b'#')) {
+                        self.skipped += u64::from(!blank);
                         continue;
                     }
-                },
-                Mode::Screen => parse_screen_line(text, now_ns()),
-            };
-            return Some(match res {
-                Ok(p) => {
-                    // Screen lines (and log lines of the slow path) meet the filter here.
-                    if let Some(f) = &self.filter {
-                        let wanted = f.wants(p.frame.id, p.frame.extended);
-                        self.pre.saw(p.t_ns, !wanted);
-                        if !wanted {
+                    match parse_screen_line(text, now_ns()) {
+                        Ok(p) => {
+                            self.mode = Mode::Screen;
+                            p
+                        }
+                        Err(_) if mode == Mode::Unknown => {
+                            self.skipped += 1;
+                            self.foreign += 1;
                             continue;
                         }
+                        Err(msg) => return Some(Err(self.src.error(number, complete, msg))),
                     }
-                    let channel = self.chans.get(p.iface);
-                    Ok(Record {
-                        t_ns: p.t_ns,
-                        channel,
-                        frame: p.frame,
-                        dir: p.dir,
-                    })
                 }
-                Err(msg) => Err(self.src.error(number, complete, msg)),
-            });
+            };
+            let o = record(p, filter, &mut self.chans, &mut self.pre);
+            if let Some(r) = self.src.outcome(o, number, complete) {
+                return Some(r);
+            }
         }
     }
 }
 
 impl super::FrameReader for Reader {
     fn bytes_read(&self) -> u64 {
-        self.src.bytes_read() + self.par.as_ref().map_or(0, ChunkedReader::bytes)
+        self.src.bytes_read() + self.split.bytes()
     }
     fn total_bytes(&self) -> Option<u64> {
         self.src.total_bytes()
     }
     fn skipped_lines(&self) -> u64 {
-        self.skipped + self.par.as_ref().map_or(0, ChunkedReader::skipped)
+        self.skipped + self.split.skipped()
     }
     fn unrecognised_lines(&self) -> u64 {
         self.foreign
@@ -968,11 +955,7 @@ impl super::FrameReader for Reader {
         self.filter = Some(filter);
     }
     fn prefiltered(&self) -> Prefiltered {
-        let mut p = self.pre;
-        if let Some(par) = &self.par {
-            parallel::merge(&mut p, &par.prefiltered());
-        }
-        p
+        self.split.prefiltered(self.pre)
     }
     fn set_threads(&mut self, n: usize) {
         Reader::set_threads(self, n);

@@ -20,7 +20,7 @@
 
 use super::{Format, FrameReader};
 use crate::error::{Error, LineError, Result};
-use crate::frame::Record;
+use crate::frame::{Frame, Record};
 use indicatif::ProgressBar;
 use std::sync::Arc;
 
@@ -168,6 +168,18 @@ impl Prefiltered {
         self.first_t_ns.get_or_insert(t_ns);
         self.last_t_ns = Some(t_ns);
         self.frames += u64::from(skipped);
+    }
+
+    /// Whether a parsed frame read at `t_ns` is wanted: always without a `filter`; with one,
+    /// the frame is noted ([`saw`](Self::saw)) and dropped when the filter does not want it.
+    #[inline]
+    pub fn admit(&mut self, filter: Option<&IdFilter>, t_ns: u64, frame: &Frame) -> bool {
+        let Some(f) = filter else {
+            return true;
+        };
+        let wanted = f.wants(frame.id, frame.extended);
+        self.saw(t_ns, !wanted);
+        wanted
     }
 }
 

@@ -4,6 +4,7 @@
 //! than [`MAX_LINE`] is cut and reported, never buffered whole.
 
 use crate::error::{Error, LineError, Result};
+use crate::frame::Record;
 use std::fs::File;
 use std::io::{self, BufRead, BufReader, Read};
 
@@ -21,8 +22,16 @@ pub struct Line<'a> {
     pub number: u64,
     /// The line ended with a newline (false only for a last line cut short).
     pub complete: bool,
-    /// The line was longer than [`MAX_LINE`] and was cut.
-    pub overlong: bool,
+}
+
+/// What a text reader made of one line: nothing to hand out (a comment, a header line, a
+/// frame the id filter skipped), a record, or a rejected line with what was wrong. Handed out
+/// by [`LineSource::outcome`] on the reader's thread, by [`super::parallel::Parsed::push`] in
+/// a worker.
+pub(crate) enum Outcome {
+    Nothing,
+    Record(Record),
+    Rejected(String),
 }
 
 /// A buffered, line-numbered text source: a file, or standard input for `-`.
@@ -83,16 +92,22 @@ impl RawSource {
     /// The start of the unread input (up to the buffer, at least what one read gave),
     /// without consuming it. Used for sniffing the format.
     pub fn peek(&mut self) -> io::Result<&[u8]> {
-        loop {
-            match self.inner.fill_buf() {
-                Ok(_) => break,
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-                Err(e) => return Err(e),
-            }
-        }
-        let b = self.inner.fill_buf()?;
-        Ok(&b[..b.len().min(SNIFF_BYTES)])
+        peek_start(&mut *self.inner)
     }
+}
+
+/// The first [`SNIFF_BYTES`] (at most) of what `inner` has not yet consumed, reading once if
+/// its buffer is empty.
+fn peek_start(inner: &mut dyn BufRead) -> io::Result<&[u8]> {
+    loop {
+        match inner.fill_buf() {
+            Ok(_) => break,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e),
+        }
+    }
+    let b = inner.fill_buf()?;
+    Ok(&b[..b.len().min(SNIFF_BYTES)])
 }
 
 impl LineSource {
@@ -154,15 +169,7 @@ impl LineSource {
             self.inner.consume(self.pending);
             self.pending = 0;
         }
-        loop {
-            match self.inner.fill_buf() {
-                Ok(_) => break,
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-                Err(e) => return Err(e),
-            }
-        }
-        let b = self.inner.fill_buf()?;
-        Ok(&b[..b.len().min(SNIFF_BYTES)])
+        peek_start(&mut *self.inner)
     }
 
     /// The rest of the input, unread, from the start of the next line; this source then
@@ -211,19 +218,37 @@ impl LineSource {
         }
     }
 
-    /// A read error from [`next_line`](Self::next_line), reported at the line it stopped.
-    pub fn read_error(&self, e: &io::Error) -> LineError {
-        self.error(self.line_no + 1, true, format!("read error: {e}"))
+    /// What line `number` gave, as a reader's iterator hands it out: `None` for
+    /// [`Outcome::Nothing`] (read on), a rejected line as its [`error`](Self::error).
+    #[inline]
+    pub(crate) fn outcome(
+        &self,
+        out: Outcome,
+        number: u64,
+        complete: bool,
+    ) -> Option<std::result::Result<Record, LineError>> {
+        match out {
+            Outcome::Nothing => None,
+            Outcome::Record(r) => Some(Ok(r)),
+            Outcome::Rejected(msg) => Some(Err(self.error(number, complete, msg))),
+        }
     }
 
-    /// The error for a line that [`next_line`](Self::next_line) cut at [`MAX_LINE`].
+    /// A read error, reported at the line after `lines` (the lines read before it).
+    pub fn read_error(&self, lines: u64, e: &io::Error) -> LineError {
+        self.error(lines + 1, true, format!("read error: {e}"))
+    }
+
+    /// The error for a line longer than [`MAX_LINE`] (its rest is skipped).
     pub fn overlong(&self, number: u64) -> LineError {
         self.error(number, true, format!("line longer than {MAX_LINE} bytes"))
     }
 
-    /// The next line, `None` at the end of input. A read error is returned once; after it the
-    /// source reports end of input.
-    pub fn next_line(&mut self) -> Option<io::Result<Line<'_>>> {
+    /// The next line, `None` at the end of input. A read error ([`read_error`](Self::read_error))
+    /// is returned once; after it the source reports end of input. A line longer than
+    /// [`MAX_LINE`] is returned as its error ([`overlong`](Self::overlong)); the next call
+    /// goes on after it.
+    pub fn next_line(&mut self) -> Option<std::result::Result<Line<'_>, LineError>> {
         if self.failed {
             return None;
         }
@@ -243,7 +268,7 @@ impl LineSource {
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
                 Err(e) => {
                     self.failed = true;
-                    return Some(Err(e));
+                    return Some(Err(self.read_error(self.line_no, &e)));
                 }
             }
         };
@@ -267,7 +292,6 @@ impl LineSource {
                 text,
                 number: self.line_no,
                 complete: true,
-                overlong: false,
             }));
         }
         self.buf.clear();
@@ -280,7 +304,7 @@ impl LineSource {
             Ok(n) => n,
             Err(e) => {
                 self.failed = true;
-                return Some(Err(e));
+                return Some(Err(self.read_error(self.line_no, &e)));
             }
         };
         if n == 0 {
@@ -306,12 +330,15 @@ impl LineSource {
                     }
                     Err(e) => {
                         self.failed = true;
-                        return Some(Err(e));
+                        return Some(Err(self.read_error(self.line_no, &e)));
                     }
                 }
             }
         }
         self.line_no += 1;
+        if overlong {
+            return Some(Err(self.overlong(self.line_no)));
+        }
         let mut text: &[u8] = &self.buf;
         if let Some(t) = text.strip_suffix(b"\n") {
             text = t;
@@ -323,9 +350,35 @@ impl LineSource {
             text,
             number: self.line_no,
             complete,
-            overlong,
         }))
     }
+}
+
+/// Split `text` from byte `i` into whitespace-separated tokens, stored from `toks[n]` on until
+/// `toks` holds `limit`; returns the new count and where the split stopped. Tokens end at
+/// ASCII whitespace (the ASC and TRC readers' columns).
+#[inline]
+pub(crate) fn split_tokens<'a>(
+    text: &'a [u8],
+    mut i: usize,
+    toks: &mut [&'a [u8]; 100],
+    mut n: usize,
+    limit: usize,
+) -> (usize, usize) {
+    while i < text.len() && n < limit {
+        while i < text.len() && text[i].is_ascii_whitespace() {
+            i += 1;
+        }
+        let start = i;
+        while i < text.len() && !text[i].is_ascii_whitespace() {
+            i += 1;
+        }
+        if i > start {
+            toks[n] = &text[start..i];
+            n += 1;
+        }
+    }
+    (n, i)
 }
 
 /// NUL bytes, or many control bytes, in the first chunk: not a text log.
@@ -376,9 +429,12 @@ mod tests {
         let mut data = vec![b'x'; MAX_LINE * 3];
         data.extend_from_slice(b"\nnext\n");
         let mut s = LineSource::from_reader("t", std::io::Cursor::new(data));
-        let l = s.next_line().unwrap().unwrap();
-        assert!(l.overlong && l.complete);
-        assert_eq!(l.text.len(), MAX_LINE);
+        let e = s.next_line().unwrap().err().unwrap();
+        assert_eq!(
+            (e.line, e.msg.as_str()),
+            (1, "line longer than 65536 bytes")
+        );
+        assert_eq!(s.bytes_read(), MAX_LINE as u64 * 3 + 1);
         let l = s.next_line().unwrap().unwrap();
         assert_eq!((l.text, l.number), (&b"next"[..], 2));
     }

@@ -10,10 +10,13 @@
 //! [`MAX_LINE`] is cut where the one-thread reader cuts it (and reported the same way).
 //!
 //! Used by the candump reader in log mode once the first frame line has told the mode
-//! ([`super::candump::Reader::set_threads`]).
+//! ([`super::candump::Reader::set_threads`]) and by the ASC reader after its first event line,
+//! both through [`Split`]: the one place that decides when to split and turns the workers'
+//! items back into the reader's records and `FILE:LINE` errors.
 
 use super::input::Prefiltered;
-use super::lines::MAX_LINE;
+use super::lines::{LineSource, MAX_LINE, Outcome};
+use crate::error::LineError;
 use crate::frame::Record;
 use std::any::Any;
 use std::io::{self, BufRead, Read};
@@ -57,6 +60,22 @@ pub(crate) struct Parsed {
     pub state: Option<Box<dyn Any + Send>>,
 }
 
+impl Parsed {
+    /// Add what line `number` of the chunk gave.
+    #[inline]
+    pub fn push(&mut self, out: Outcome, number: u64, complete: bool) {
+        match out {
+            Outcome::Nothing => {}
+            Outcome::Record(r) => self.items.push(Item::Record(r)),
+            Outcome::Rejected(msg) => self.items.push(Item::Rejected {
+                line: number,
+                complete,
+                msg,
+            }),
+        }
+    }
+}
+
 /// The per-line work of a format, done in the workers: parse one line (without its line
 /// ending) and push what it gave.
 pub(crate) trait ChunkParser: Send + 'static {
@@ -91,19 +110,6 @@ pub(crate) struct ChunkedReader {
     pre: Prefiltered,
     read_error: Option<io::Error>,
     done: bool,
-}
-
-/// What [`ChunkedReader::next_item`] gives: an item with the absolute line number of a
-/// rejected line, or a read error (then the end).
-pub(crate) enum Next {
-    Record(Record),
-    Rejected {
-        line: u64,
-        complete: bool,
-        msg: String,
-    },
-    Overlong(u64),
-    ReadError(io::Error),
 }
 
 impl ChunkedReader {
@@ -164,35 +170,34 @@ impl ChunkedReader {
         self.pre
     }
 
-    /// The next item in file order; `None` at the end.
-    pub fn next_item(&mut self) -> Option<Next> {
-        self.next_item_with(&mut |_| {})
-    }
-
-    /// [`next_item`](Self::next_item), with `fix` run on each chunk as it is taken (in file
-    /// order, before its items and counts are used): the place to check or redo what a worker
-    /// assumed about the state at the chunk's start.
-    pub fn next_item_with(&mut self, fix: &mut dyn FnMut(&mut Parsed)) -> Option<Next> {
+    /// The next item in file order, its line numbers those of the file; a read error (then the
+    /// end); `None` at the end. `fix` is run on each chunk as it is taken (in file order,
+    /// before its items and counts are used): the place to check or redo what a worker assumed
+    /// about the state at the chunk's start.
+    pub fn next_item_with(
+        &mut self,
+        fix: &mut dyn FnMut(&mut Parsed),
+    ) -> Option<Result<Item, io::Error>> {
         loop {
             if let Some(item) = self.current.next() {
                 let base = self.lines_before - self.current_lines;
-                return Some(match item {
-                    Item::Record(r) => Next::Record(r),
+                return Some(Ok(match item {
                     Item::Rejected {
                         line,
                         complete,
                         msg,
-                    } => Next::Rejected {
+                    } => Item::Rejected {
                         line: base + line,
                         complete,
                         msg,
                     },
-                    Item::Overlong(line) => Next::Overlong(base + line),
-                });
+                    Item::Overlong(line) => Item::Overlong(base + line),
+                    record => record,
+                }));
             }
             if let Some(e) = self.read_error.take() {
                 self.done = true;
-                return Some(Next::ReadError(e));
+                return Some(Err(e));
             }
             if self.done {
                 return None;
@@ -217,6 +222,121 @@ impl ChunkedReader {
     /// The line number of the last line of the chunks taken so far.
     pub fn lines(&self) -> u64 {
         self.lines_before
+    }
+}
+
+/// A file is split across threads only when at least this many chunks of it are still to be
+/// read.
+const MIN_CHUNKS: u64 = 4;
+
+/// A text reader's split reading: the threads and chunk size it was asked for, and the
+/// chunked reader of the rest of its input once started.
+pub(crate) struct Split {
+    threads: usize,
+    chunk: usize,
+    par: Option<ChunkedReader>,
+    tried: bool,
+}
+
+impl Default for Split {
+    fn default() -> Split {
+        Split {
+            threads: 1,
+            chunk: CHUNK,
+            par: None,
+            tried: false,
+        }
+    }
+}
+
+impl Split {
+    /// Parse on up to `n` threads (at least 1).
+    pub fn set_threads(&mut self, n: usize) {
+        self.threads = n.max(1);
+    }
+
+    /// Chunks of `bytes` (at least 1) instead of [`CHUNK`]: for tests that put chunk
+    /// boundaries everywhere.
+    pub fn set_chunk(&mut self, bytes: usize) {
+        self.chunk = bytes.max(1);
+    }
+
+    /// The rest of the input is read by the workers.
+    #[inline]
+    pub fn active(&self) -> bool {
+        self.par.is_some()
+    }
+
+    /// The first time it is called with more than one thread asked for: hand the rest of
+    /// `src` to the workers (each with a parser from `parser`) when `allowed` and at least
+    /// [`MIN_CHUNKS`] chunks of a regular file are still to be read. True when it did.
+    #[inline]
+    pub fn start_once<P: ChunkParser>(
+        &mut self,
+        src: &mut LineSource,
+        allowed: bool,
+        parser: impl FnMut() -> P,
+    ) -> bool {
+        if self.threads == 1 || self.tried {
+            return false;
+        }
+        self.tried = true;
+        let left = src
+            .total_bytes()
+            .map_or(0, |t| t.saturating_sub(src.bytes_read()));
+        if !allowed || left < MIN_CHUNKS * self.chunk as u64 {
+            return false;
+        }
+        let lines = src.line_number();
+        let inner = src.take_inner();
+        self.par = Some(ChunkedReader::start(
+            inner,
+            self.threads,
+            self.chunk,
+            lines,
+            parser,
+        ));
+        true
+    }
+
+    /// The next record of the split input, or the rejected line as `src` reports it; `None`
+    /// at the end (or before the split started). `fix` as in
+    /// [`ChunkedReader::next_item_with`].
+    pub fn next(
+        &mut self,
+        src: &LineSource,
+        fix: &mut dyn FnMut(&mut Parsed),
+    ) -> Option<Result<Record, LineError>> {
+        let par = self.par.as_mut()?;
+        Some(match par.next_item_with(fix)? {
+            Ok(Item::Record(r)) => Ok(r),
+            Ok(Item::Rejected {
+                line,
+                complete,
+                msg,
+            }) => Err(src.error(line, complete, msg)),
+            Ok(Item::Overlong(line)) => Err(src.overlong(line)),
+            Err(e) => Err(src.read_error(par.lines(), &e)),
+        })
+    }
+
+    /// Bytes of the chunks taken so far.
+    pub fn bytes(&self) -> u64 {
+        self.par.as_ref().map_or(0, ChunkedReader::bytes)
+    }
+
+    /// Comment lines of the chunks taken so far.
+    pub fn skipped(&self) -> u64 {
+        self.par.as_ref().map_or(0, ChunkedReader::skipped)
+    }
+
+    /// `before` (what the reader's own thread prefiltered) with what the chunks taken so far
+    /// prefiltered.
+    pub fn prefiltered(&self, mut before: Prefiltered) -> Prefiltered {
+        if let Some(par) = &self.par {
+            merge(&mut before, &par.prefiltered());
+        }
+        before
     }
 }
 
@@ -344,7 +464,22 @@ pub(crate) fn for_each_line(
     lines
 }
 
-/// Cut a chunk into lines ([`for_each_line`]) and parse them.
+/// Cut `data` into lines ([`for_each_line`]) into `out`: `line(text, number, complete, out)`
+/// for each line within [`MAX_LINE`], an [`Item::Overlong`] for a longer one; sets
+/// [`Parsed::lines`].
+pub(crate) fn parse_lines(
+    data: &[u8],
+    last: bool,
+    out: &mut Parsed,
+    mut line: impl FnMut(&[u8], u64, bool, &mut Parsed),
+) {
+    out.lines = for_each_line(data, last, |text, number, complete| match text {
+        Some(text) => line(text, number, complete, out),
+        None => out.items.push(Item::Overlong(number)),
+    });
+}
+
+/// Cut a chunk into lines and parse them.
 fn parse_chunk(p: &mut impl ChunkParser, raw: Raw) -> Parsed {
     let mut out = Parsed {
         items: Vec::new(),
@@ -358,10 +493,12 @@ fn parse_chunk(p: &mut impl ChunkParser, raw: Raw) -> Parsed {
         state: None,
     };
     p.begin_chunk();
-    out.lines = for_each_line(&raw.data, raw.last, |text, number, complete| match text {
-        Some(text) => p.line(text, number, complete, &mut out),
-        None => out.items.push(Item::Overlong(number)),
-    });
+    parse_lines(
+        &raw.data,
+        raw.last,
+        &mut out,
+        |text, number, complete, out| p.line(text, number, complete, out),
+    );
     p.end_chunk(&mut out);
     out.raw = raw.data;
     out

@@ -37,7 +37,7 @@
 
 use super::candump::{Channels, FD_LENGTHS, nibble};
 use super::input::{IdFilter, Prefiltered};
-use super::lines::LineSource;
+use super::lines::{LineSource, split_tokens};
 use crate::error::{LineError, Result};
 use crate::frame::{Direction, Frame, FrameKind, MAX_DATA, Record};
 use std::collections::HashMap;
@@ -556,31 +556,6 @@ pub fn parse_v2(toks: &[&[u8]], cols: &[u8]) -> std::result::Result<Event, Strin
     })
 }
 
-/// Split `text` from byte `i` into whitespace-separated tokens, stored from `toks[n]` on until
-/// `toks` holds `limit`; returns the new count and where the split stopped.
-fn split_tokens<'a>(
-    text: &'a [u8],
-    mut i: usize,
-    toks: &mut [&'a [u8]; 100],
-    mut n: usize,
-    limit: usize,
-) -> (usize, usize) {
-    while i < text.len() && n < limit {
-        while i < text.len() && text[i].is_ascii_whitespace() {
-            i += 1;
-        }
-        let start = i;
-        while i < text.len() && !text[i].is_ascii_whitespace() {
-            i += 1;
-        }
-        if i > start {
-            toks[n] = &text[start..i];
-            n += 1;
-        }
-    }
-    (n, i)
-}
-
 /// The time of a 2.x frame line (`DT`, `FD`, `FB`, `FE`, `BI`, `RR`) with a readable time
 /// offset and id that `filter` does not want: such a line is skipped before the rest of it is
 /// parsed. `None` for every other line.
@@ -663,7 +638,6 @@ pub struct Reader {
     start: u64,
     cols: Option<Vec<u8>>,
     chans: Channels,
-    last_bus: Option<(u32, Arc<str>)>,
     names: HashMap<u32, Arc<str>>,
     skipped: u64,
     foreign: u64,
@@ -685,7 +659,6 @@ impl Reader {
             start: 0,
             cols: None,
             chans: Channels::default(),
-            last_bus: None,
             names: HashMap::new(),
             skipped: 0,
             foreign: 0,
@@ -763,17 +736,6 @@ impl Reader {
         }
         Ok(())
     }
-
-    fn bus_name(&mut self, bus: u32) -> Arc<str> {
-        if let Some((b, name)) = &self.last_bus
-            && *b == bus
-        {
-            return name.clone();
-        }
-        let name = self.chans.get(&bus.to_string());
-        self.last_bus = Some((bus, name.clone()));
-        name
-    }
 }
 
 impl Iterator for Reader {
@@ -783,12 +745,9 @@ impl Iterator for Reader {
         loop {
             let line = match self.src.next_line()? {
                 Ok(l) => l,
-                Err(e) => return Some(Err(self.src.read_error(&e))),
+                Err(e) => return Some(Err(e)),
             };
             let (number, complete) = (line.number, line.complete);
-            if line.overlong {
-                return Some(Err(self.src.overlong(number)));
-            }
             let text = line.text.trim_ascii();
             if text.is_empty() {
                 continue;
@@ -851,14 +810,10 @@ impl Iterator for Reader {
                             "timestamp out of range",
                         )));
                     };
-                    if let Some(f) = &self.filter {
-                        let wanted = f.wants(frame.id, frame.extended);
-                        self.pre.saw(t_ns, !wanted);
-                        if !wanted {
-                            continue;
-                        }
+                    if !self.pre.admit(self.filter.as_ref(), t_ns, &frame) {
+                        continue;
                     }
-                    let channel = self.bus_name(bus);
+                    let channel = self.chans.number(bus);
                     return Some(Ok(Record {
                         t_ns,
                         channel,
