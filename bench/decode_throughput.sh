@@ -177,7 +177,7 @@ print(f"  one big file on 2 cores: --jobs 1 / --jobs 2 wall {r(one, ours, 0):.2f
 PYEOF
 if ((${#vs_rows[@]})); then
     echo
-    echo "this build against BEFORE=$BEFORE (same inputs, outputs byte-identical; best of $RUNS)"
+    echo "this build against BEFORE=$BEFORE (same inputs, outputs byte-identical; best of $RUNS; ratio = this build / BEFORE)"
     printf '%-34s%10s%10s%9s%10s%10s%9s\n' "" "wall [s]" "BEFORE" "ratio" "cpu [s]" "BEFORE" "ratio"
     for row in "${vs_rows[@]}"; do
         IFS='|' read -r name a b <<<"$row"
