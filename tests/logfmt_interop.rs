@@ -169,20 +169,8 @@ fn assert_same(what: &str, a: &[Msg], b: &[Msg]) {
 
 /// can-utils' `log2asc` / `asc2log`: `TOOL -I INPUT -O OUTPUT EXTRA…`, which must succeed.
 fn can_utils(tool: &str, input: &Path, output: &Path, extra: &[&str]) {
-    let out = Command::new(tool)
-        .arg("-I")
-        .arg(input)
-        .arg("-O")
-        .arg(output)
-        .args(extra)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{tool} {}: {}",
-        input.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let mut cmd = Command::new(tool);
+    common::run_ok(cmd.arg("-I").arg(input).arg("-O").arg(output).args(extra));
 }
 
 fn interop_set() -> PathBuf {
