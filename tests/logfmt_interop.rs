@@ -167,6 +167,18 @@ fn assert_same(what: &str, a: &[Msg], b: &[Msg]) {
     assert!(a.len() >= 20, "{what}: only {} frames", a.len());
 }
 
+/// python-can's writers (`tests/interop/pycan.py write DIR`): the messages they wrote to DIR,
+/// from its `pc.json`.
+fn pycan_write(py: &Path, dir: &Path) -> Vec<serde_json::Value> {
+    let mut cmd = Command::new(py);
+    common::run_ok(
+        cmd.arg(root().join("tests/interop/pycan.py"))
+            .arg("write")
+            .arg(dir),
+    );
+    serde_json::from_str(&std::fs::read_to_string(dir.join("pc.json")).unwrap()).unwrap()
+}
+
 /// can-utils' `log2asc` / `asc2log`: `TOOL -I INPUT -O OUTPUT EXTRA…`, which must succeed.
 fn can_utils(tool: &str, input: &Path, output: &Path, extra: &[&str]) {
     let mut cmd = Command::new(tool);
@@ -183,17 +195,7 @@ fn python_can_writers_are_read_identically() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let st = Command::new(&py)
-        .arg(root().join("tests/interop/pycan.py"))
-        .arg("write")
-        .arg(dir.path())
-        .status()
-        .unwrap();
-    assert!(st.success());
-    let written: Vec<serde_json::Value> =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("pc.json")).unwrap())
-            .unwrap();
-    let written = json_msgs(&written);
+    let written = json_msgs(&pycan_write(&py, dir.path()));
 
     // ASCWriter: canekf reads exactly the messages python-can wrote (channel 0 → ASC 1), and
     // what python-can's own ASCReader reads.
@@ -379,17 +381,7 @@ fn python_can_trc_files_are_read_identically() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let st = Command::new(&py)
-        .arg(root().join("tests/interop/pycan.py"))
-        .arg("write")
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    assert!(st.status.success());
-    let written: Vec<serde_json::Value> =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("pc.json")).unwrap())
-            .unwrap();
-    let written: Vec<Msg> = json_msgs(&written)
+    let written: Vec<Msg> = json_msgs(&pycan_write(&py, dir.path()))
         .into_iter()
         .filter(trc_writer_keeps)
         .collect();
