@@ -33,7 +33,8 @@ pub struct CsvTrack {
     w: Option<csv::Writer<Output>>,
     name: String,
     /// Scratch text of one numeric field.
-    buf: String,
+    buf: Vec<u8>,
+    ryu: ryu::Buffer,
 }
 
 impl CsvTrack {
@@ -57,7 +58,8 @@ impl CsvTrack {
         Ok(CsvTrack {
             w: Some(w),
             name: name.to_string(),
-            buf: String::with_capacity(32),
+            buf: Vec::with_capacity(32),
+            ryu: ryu::Buffer::new(),
         })
     }
 }
@@ -71,19 +73,118 @@ pub(crate) fn csv_io(e: csv::Error) -> std::io::Error {
 }
 
 impl CsvTrack {
-    /// One numeric field: the shortest text that reads back as the same f64 (the std
-    /// formatter), empty when not finite. Formatted into a reused buffer: no allocation per row.
+    /// One numeric field: the shortest text that reads back as the same f64, laid out as the
+    /// std formatter's `{}` does ([`display_f64`]), empty when not finite. Formatted into a
+    /// reused buffer: no allocation per row.
     fn num(&mut self, x: f64) -> csv::Result<()> {
-        use std::fmt::Write as _;
         self.buf.clear();
         if x.is_finite() {
-            let _ = write!(self.buf, "{x}");
+            display_f64(x, &mut self.ryu, &mut self.buf);
         }
         self.w
             .as_mut()
             .expect("row after finish")
-            .write_field(self.buf.as_bytes())
+            .write_field(&self.buf)
     }
+}
+
+/// Append finite `x` as `format!("{x}")` writes it (the shortest digits that read back as
+/// the same f64, in positional notation: `25`, `0.1`, `-0`, `0.00000015`,
+/// `100000000000000000000`), byte for byte, from ryu's digits (shortest and, among the
+/// shortest, closest, as the std formatter's): ryu writes `1.5e-7`, `25.0` or `0.001`, whose
+/// digits and decimal exponent are laid out again (checked against the std formatter in the
+/// tests below).
+///
+/// The two differ only where two shortest candidates are equally close (a tie: ryu rounds
+/// it to even, std up; `1658206780088562.25` is `…562.2` against `…562.3`). A tie needs the
+/// exact value to have at most 18 significant digits. With x = m·2^q, m odd, and q < 0 it
+/// has as many as m·5^(−q), at least 19 for q ≤ −26 (5^26 ≈ 1.5e18): so x with q ≥ −26
+/// (integers and short binary fractions: 25, 0.5, 350) goes to the std formatter, and the
+/// rest (the estimates' and σs' full 53-bit mantissas) to ryu.
+pub fn display_f64(x: f64, ryu: &mut ryu::Buffer, out: &mut Vec<u8>) {
+    debug_assert!(x.is_finite());
+    if binary_exponent(x) >= -26 {
+        use std::io::Write as _;
+        let _ = write!(out, "{x}");
+        return;
+    }
+    let s = ryu.format_finite(x).as_bytes();
+    let (neg, s) = match s.split_first() {
+        Some((b'-', rest)) => (true, rest),
+        _ => (false, s),
+    };
+    let (mant, exp) = match s.iter().position(|&b| b == b'e') {
+        Some(i) => (&s[..i], parse_exp(&s[i + 1..])),
+        None => (s, 0),
+    };
+    // Digits of the mantissa without the point, and the point's position among them.
+    let mut digits = [0u8; 32];
+    let mut n = 0;
+    let mut point = None;
+    for &b in mant {
+        if b == b'.' {
+            point = Some(n);
+        } else {
+            digits[n] = b;
+            n += 1;
+        }
+    }
+    // value = 0.d₁…dₙ × 10^e
+    let mut e = point.unwrap_or(n) as i32 + exp;
+    let lead = digits[..n].iter().take_while(|&&d| d == b'0').count();
+    if neg {
+        out.push(b'-');
+    }
+    if lead == n {
+        out.push(b'0');
+        return;
+    }
+    e -= lead as i32;
+    let mut d = &digits[lead..n];
+    while let [rest @ .., b'0'] = d {
+        d = rest;
+    }
+    if e <= 0 {
+        out.extend_from_slice(b"0.");
+        out.extend(std::iter::repeat_n(b'0', (-e) as usize));
+        out.extend_from_slice(d);
+    } else if (e as usize) < d.len() {
+        let (int, frac) = d.split_at(e as usize);
+        out.extend_from_slice(int);
+        out.push(b'.');
+        out.extend_from_slice(frac);
+    } else {
+        out.extend_from_slice(d);
+        out.extend(std::iter::repeat_n(b'0', e as usize - d.len()));
+    }
+}
+
+/// q of x = m·2^q with m odd (i32::MAX for ±0).
+fn binary_exponent(x: f64) -> i32 {
+    let bits = x.to_bits();
+    let e = ((bits >> 52) & 0x7ff) as i32;
+    let frac = bits & ((1 << 52) - 1);
+    let (m, q) = if e == 0 {
+        (frac, -1074)
+    } else {
+        (frac | 1 << 52, e - 1075)
+    };
+    if m == 0 {
+        return i32::MAX;
+    }
+    q + m.trailing_zeros() as i32
+}
+
+/// ryu's exponent text (`-7`, `16`).
+fn parse_exp(s: &[u8]) -> i32 {
+    let (neg, digits) = match s.split_first() {
+        Some((b'-', rest)) => (true, rest),
+        _ => (false, s),
+    };
+    let v = digits
+        .iter()
+        .fold(0i32, |acc, &b| acc * 10 + i32::from(b - b'0'));
+    if neg { -v } else { v }
 }
 
 impl TrackSink for CsvTrack {
@@ -132,5 +233,61 @@ impl TrackSink for CsvTrack {
 
     fn name(&self) -> &str {
         &self.name
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::display_f64;
+
+    fn check(x: f64) {
+        let mut out = Vec::new();
+        display_f64(x, &mut ryu::Buffer::new(), &mut out);
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            format!("{x}"),
+            "{x:e} ({:#x})",
+            x.to_bits()
+        );
+    }
+
+    #[test]
+    fn display_f64_matches_the_std_formatter() {
+        for x in [
+            0.0, -0.0, 1.0, -1.0, 25.0, 0.1, 0.5, 1e-7, 1.5e-7, 1e15, 1e16, 1.25e16, 1e20, 1e21,
+            1e22, 1e23, 123456.0, 0.001, 0.030000000000000002, 83.33333333333334,
+            -1.4210854715202002e-16, 5e-324, 2.2250738585072014e-308, f64::MAX, f64::MIN,
+            f64::EPSILON, 9007199254740993.0, 0.3, 2.0f64.powi(60), 2.0f64.powi(-60),
+        ] {
+            check(x);
+        }
+        // Every binade, pseudo-random mantissas (xorshift), and the track's ranges.
+        let mut s = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s
+        };
+        // Ties (an exact value with a 5 just past the 17th digit) and short binary
+        // fractions, around the q = −26 boundary.
+        check(1658206780088562.25);
+        for q in -40..12 {
+            for m in [1u64, 3, 5, 7, (1 << 53) - 1, 6_004_799_503_160_661, 0x1_9085_685d_83c9] {
+                check(m as f64 * 2f64.powi(q));
+            }
+        }
+        for _ in 0..100_000 {
+            let bits = next();
+            let x = f64::from_bits(bits);
+            if x.is_finite() {
+                check(x);
+            }
+            // Values like the track's: 1e-12 .. 1e5, with short and long digit strings.
+            let y = (next() >> 11) as f64 / (1u64 << 53) as f64;
+            let scale = 10f64.powi((next() % 18) as i32 - 12);
+            check(y * scale);
+            check((y * scale * 1e4).round() / 1e4);
+        }
     }
 }
