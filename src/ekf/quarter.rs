@@ -454,27 +454,24 @@ impl Model<N> for QuarterModel {
             acc += row[R_] * ftr;
             blk[ri][2] = acc;
         }
-        for c in 0..N {
-            let rc = match c {
-                W => Some(0),
-                V => Some(1),
-                T => Some(2),
-                _ => None,
-            };
-            for i in 0..N {
-                let ri = match i {
-                    W => Some(0),
-                    V => Some(1),
-                    T => Some(2),
-                    _ => None,
-                };
-                let v = match (ri, rc) {
-                    (Some(ri), Some(rc)) => blk[ri][rc],
-                    (Some(ri), None) => g[ri][c],
-                    (None, Some(rc)) => g[rc][i],
-                    (None, None) => pd[c][i],
-                };
-                pd[c][i] = v + q[c][i];
+        // P's entries by kind (each is its value + Q_d(i, c), as in the dense sum): the block
+        // from G Fᵀ, rows W, V, T outside it from G, their mirrors from G's rows, the rest
+        // kept.
+        const OTHER: [usize; 4] = [S, K_, B, R_];
+        for (rc, &c) in ROWS.iter().enumerate() {
+            for (ri, &i) in ROWS.iter().enumerate() {
+                pd[c][i] = blk[ri][rc] + q[c][i];
+            }
+            for i in OTHER {
+                pd[c][i] = g[rc][i] + q[c][i];
+            }
+        }
+        for c in OTHER {
+            for (ri, &i) in ROWS.iter().enumerate() {
+                pd[c][i] = g[ri][c] + q[c][i];
+            }
+            for i in OTHER {
+                pd[c][i] += q[c][i];
             }
         }
         if let Some(phi) = phi {

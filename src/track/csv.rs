@@ -91,9 +91,9 @@ impl CsvTrack {
 /// Append finite `x` as `format!("{x}")` writes it (the shortest digits that read back as
 /// the same f64, in positional notation: `25`, `0.1`, `-0`, `0.00000015`,
 /// `100000000000000000000`), byte for byte, from ryu's digits (shortest and, among the
-/// shortest, closest, as the std formatter's): ryu writes `1.5e-7`, `25.0` or `0.001`, whose
-/// digits and decimal exponent are laid out again (checked against the std formatter in the
-/// tests below).
+/// shortest, closest, as the std formatter's): ryu writes `0.001` and `12.5` as std does, and
+/// `1.5e-7` or `1e16`, whose digits and decimal exponent are laid out again (checked against
+/// the std formatter in the tests below).
 ///
 /// The two differ only where two shortest candidates are equally close (a tie: ryu rounds
 /// it to even, std up; `1658206780088562.25` is `…562.2` against `…562.3`). A tie needs the
@@ -109,6 +109,11 @@ pub fn display_f64(x: f64, ryu: &mut ryu::Buffer, out: &mut Vec<u8>) {
         return;
     }
     let s = ryu.format_finite(x).as_bytes();
+    if !s.contains(&b'e') {
+        // 1e-5 ≤ |x| < 1e16 and not an integer (q < 0): ryu's positional text is std's.
+        out.extend_from_slice(s);
+        return;
+    }
     let (neg, s) = match s.split_first() {
         Some((b'-', rest)) => (true, rest),
         _ => (false, s),
@@ -254,10 +259,36 @@ mod tests {
     #[test]
     fn display_f64_matches_the_std_formatter() {
         for x in [
-            0.0, -0.0, 1.0, -1.0, 25.0, 0.1, 0.5, 1e-7, 1.5e-7, 1e15, 1e16, 1.25e16, 1e20, 1e21,
-            1e22, 1e23, 123456.0, 0.001, 0.030000000000000002, 83.33333333333334,
-            -1.4210854715202002e-16, 5e-324, 2.2250738585072014e-308, f64::MAX, f64::MIN,
-            f64::EPSILON, 9007199254740993.0, 0.3, 2.0f64.powi(60), 2.0f64.powi(-60),
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            25.0,
+            0.1,
+            0.5,
+            1e-7,
+            1.5e-7,
+            1e15,
+            1e16,
+            1.25e16,
+            1e20,
+            1e21,
+            1e22,
+            1e23,
+            123456.0,
+            0.001,
+            0.030000000000000002,
+            83.33333333333334,
+            -1.4210854715202002e-16,
+            5e-324,
+            2.2250738585072014e-308,
+            f64::MAX,
+            f64::MIN,
+            f64::EPSILON,
+            9007199254740993.0,
+            0.3,
+            2.0f64.powi(60),
+            2.0f64.powi(-60),
         ] {
             check(x);
         }
@@ -273,7 +304,15 @@ mod tests {
         // fractions, around the q = −26 boundary.
         check(1658206780088562.25);
         for q in -40..12 {
-            for m in [1u64, 3, 5, 7, (1 << 53) - 1, 6_004_799_503_160_661, 0x1_9085_685d_83c9] {
+            for m in [
+                1u64,
+                3,
+                5,
+                7,
+                (1 << 53) - 1,
+                6_004_799_503_160_661,
+                0x1_9085_685d_83c9,
+            ] {
                 check(m as f64 * 2f64.powi(q));
             }
         }
