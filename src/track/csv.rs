@@ -302,7 +302,7 @@ mod tests {
         };
         // Ties (an exact value with a 5 just past the 17th digit) and short binary
         // fractions, around the q = −26 boundary.
-        check(1658206780088562.25);
+        check(f64::from_bits(0x4317_9085_685d_83c9)); // 1658206780088562.25
         for q in -40..12 {
             for m in [
                 1u64,
