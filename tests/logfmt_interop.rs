@@ -167,6 +167,24 @@ fn assert_same(what: &str, a: &[Msg], b: &[Msg]) {
     assert!(a.len() >= 20, "{what}: only {} frames", a.len());
 }
 
+/// python-can's writers (`tests/interop/pycan.py write DIR`): the messages they wrote to DIR,
+/// from its `pc.json`.
+fn pycan_write(py: &Path, dir: &Path) -> Vec<serde_json::Value> {
+    let mut cmd = Command::new(py);
+    common::run_ok(
+        cmd.arg(root().join("tests/interop/pycan.py"))
+            .arg("write")
+            .arg(dir),
+    );
+    serde_json::from_str(&std::fs::read_to_string(dir.join("pc.json")).unwrap()).unwrap()
+}
+
+/// can-utils' `log2asc` / `asc2log`: `TOOL -I INPUT -O OUTPUT EXTRA…`, which must succeed.
+fn can_utils(tool: &str, input: &Path, output: &Path, extra: &[&str]) {
+    let mut cmd = Command::new(tool);
+    common::run_ok(cmd.arg("-I").arg(input).arg("-O").arg(output).args(extra));
+}
+
 fn interop_set() -> PathBuf {
     root().join("tests/data/candump/interop.candump")
 }
@@ -177,17 +195,7 @@ fn python_can_writers_are_read_identically() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let st = Command::new(&py)
-        .arg(root().join("tests/interop/pycan.py"))
-        .arg("write")
-        .arg(dir.path())
-        .status()
-        .unwrap();
-    assert!(st.success());
-    let written: Vec<serde_json::Value> =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("pc.json")).unwrap())
-            .unwrap();
-    let written = json_msgs(&written);
+    let written = json_msgs(&pycan_write(&py, dir.path()));
 
     // ASCWriter: canekf reads exactly the messages python-can wrote (channel 0 → ASC 1), and
     // what python-can's own ASCReader reads.
@@ -267,18 +275,7 @@ fn can_utils_log2asc_and_asc2log_agree() {
     let reference = by_appearance(read_canekf(&d("ours.log"), false));
 
     // log2asc reads the candump file canekf wrote; canekf reads log2asc's ASC.
-    let st = Command::new("log2asc")
-        .args([
-            "-I",
-            d("ours.log").to_str().unwrap(),
-            "-O",
-            d("l2a.asc").to_str().unwrap(),
-            "can0",
-            "can1",
-        ])
-        .status()
-        .unwrap();
-    assert!(st.success());
+    can_utils("log2asc", &d("ours.log"), &d("l2a.asc"), &["can0", "can1"]);
     assert_same(
         "log2asc output read by canekf",
         &reference,
@@ -292,16 +289,7 @@ fn can_utils_log2asc_and_asc2log_agree() {
     );
 
     // asc2log reads the ASC canekf wrote; canekf reads asc2log's candump file.
-    let out = Command::new("asc2log")
-        .args([
-            "-I",
-            d("ours.asc").to_str().unwrap(),
-            "-O",
-            d("a2l.log").to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(out.status.success());
+    can_utils("asc2log", &d("ours.asc"), &d("a2l.log"), &[]);
     assert_same(
         "asc2log output read by canekf",
         &reference,
@@ -355,16 +343,7 @@ fn asc_with_interface_name_comments_is_read_by_peers() {
         );
     }
     if have_tool("asc2log") {
-        let st = Command::new("asc2log")
-            .args([
-                "-I",
-                d("named.asc").to_str().unwrap(),
-                "-O",
-                d("a2l.log").to_str().unwrap(),
-            ])
-            .output()
-            .unwrap();
-        assert!(st.status.success());
+        can_utils("asc2log", &d("named.asc"), &d("a2l.log"), &[]);
         assert_same(
             "asc2log on named ASC",
             &reference,
@@ -402,17 +381,7 @@ fn python_can_trc_files_are_read_identically() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let st = Command::new(&py)
-        .arg(root().join("tests/interop/pycan.py"))
-        .arg("write")
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    assert!(st.status.success());
-    let written: Vec<serde_json::Value> =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("pc.json")).unwrap())
-            .unwrap();
-    let written: Vec<Msg> = json_msgs(&written)
+    let written: Vec<Msg> = json_msgs(&pycan_write(&py, dir.path()))
         .into_iter()
         .filter(trc_writer_keeps)
         .collect();
