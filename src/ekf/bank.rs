@@ -34,6 +34,11 @@ const K: usize = 4;
 /// variance ([`Bank::follow_torque`]).
 const TORQUE_FOLLOW_NIS: f64 = 9.0;
 
+/// Torque-rate change detection ([`Bank::torque_manoeuvre`]): the window of torque samples
+/// and the threshold (normal quantile) on the sum of their normalised innovations.
+const TORQUE_MANOEUVRE_N: usize = 4;
+const TORQUE_MANOEUVRE_Z: f64 = 4.5;
+
 /// Relative σ added to every class's friction scale when the wheel locks
 /// ([`Bank::open_sliding_scale`]).
 const LOCK_SCALE_SD: f64 = 0.25;
@@ -373,6 +378,9 @@ pub struct Bank<const N: usize, Q> {
     wheel_locked: bool,
     /// An a_x sample has been received (the sliding friction is then measured at a lock).
     seen_accel: bool,
+    /// The most probable class's last torque innovations (ν, ν/√S) for
+    /// [`Bank::torque_manoeuvre`].
+    torque_innov: std::collections::VecDeque<(f64, f64)>,
 }
 
 /// Index of the largest value (the first of equals).
@@ -437,6 +445,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             recent: std::collections::VecDeque::new(),
             wheel_locked: false,
             seen_accel: false,
+            torque_innov: std::collections::VecDeque::new(),
         }
     }
 
@@ -609,6 +618,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         }
         self.initialised = true;
         self.tally.monitor.reset();
+        self.torque_innov.clear();
     }
 
     /// Braking: the measured torque is clearly above its noise.
@@ -708,6 +718,51 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
                 mb.ekf.p[(Q::R, Q::R)] += add / (dt * dt);
             }
         }
+    }
+
+    /// A change of the torque's rate (the knee at the end of a ramp, a ramp starting from a
+    /// hold) that the integrated random walk cannot follow: its prediction runs on at the old
+    /// rate with a σ of about 1 N·m while the samples bend away, and the wheel-speed and a_x
+    /// updates then explain the torque error with the speed, the friction scale and the mass
+    /// (overconfident by 10–100 in NEES in ramp-hold and decel braking, docs/ESTIMATOR.md
+    /// "Consistency"). Detected as in manoeuvre detection for target tracking: the sum of the
+    /// most probable class's last [`TORQUE_MANOEUVRE_N`] normalised torque innovations beyond
+    /// ±[`TORQUE_MANOEUVRE_Z`]·√n. Then every class's torque variance grows by the mean
+    /// innovation squared and its rate's by the rate change that builds that error over the
+    /// window, and the window restarts.
+    fn torque_manoeuvre(&mut self, z: f64) {
+        let r = self.cfg.tb_sd.powi(2);
+        let mb = &self.members[self.map];
+        let nu = z - mb.ekf.x[Q::T];
+        let s = mb.ekf.p[(Q::T, Q::T)] + r;
+        if !(nu.is_finite() && s > 0.0) {
+            return;
+        }
+        self.torque_innov.push_back((nu, nu / s.sqrt()));
+        while self.torque_innov.len() > TORQUE_MANOEUVRE_N {
+            self.torque_innov.pop_front();
+        }
+        let n = self.torque_innov.len();
+        if n < TORQUE_MANOEUVRE_N {
+            return;
+        }
+        let sum: f64 = self.torque_innov.iter().map(|(_, e)| e).sum();
+        if sum.abs() <= TORQUE_MANOEUVRE_Z * (n as f64).sqrt() {
+            return;
+        }
+        let mean = self.torque_innov.iter().map(|(v, _)| v).sum::<f64>() / n as f64;
+        let dt = if self.dt_tb_nom.is_finite() && self.dt_tb_nom > 0.0 {
+            self.dt_tb_nom
+        } else {
+            0.01
+        };
+        let rate = mean / (0.5 * n as f64 * dt);
+        self.break_all();
+        for mb in self.members.iter_mut() {
+            mb.ekf.p[(Q::T, Q::T)] += mean * mean;
+            mb.ekf.p[(Q::R, Q::R)] += rate * rate;
+        }
+        self.torque_innov.clear();
     }
 
     /// Covariance matching on the torque samples (`tb` the new one, `dt` since the last):
@@ -1572,6 +1627,7 @@ impl<const N: usize, Q: ClassModel<N>> Estimator for Bank<N, Q> {
                             mb.ekf.p[(Q::R, Q::R)] += rate_var;
                         }
                     }
+                    self.torque_manoeuvre(m.value);
                     self.follow_torque(m.value);
                     self.update_all(MeasKind::BrakeTorque, m.value, cfg.tb_sd.powi(2));
                 }

@@ -57,6 +57,8 @@ pub struct Metrics {
     pub silent_failures: usize,
     /// Runs with |e_m| > 3σ at the end.
     pub over_3sigma: usize,
+    /// Runs with |e_m| ≤ 3σ at the end that the health flag marked (false alarms).
+    pub flagged_within_3sigma: usize,
     /// Time from brake onset until the mass error enters ±[`SETTLE_BAND_PCT`] % and stays
     /// there to the end of the run (s): median and 95th percentile over the runs (nearest
     /// rank; a run that never settles counts as infinitely late, so `None` = never), and the
@@ -246,6 +248,8 @@ pub fn evaluate(results: &[RunResult]) -> Metrics {
             if last.est.healthy {
                 m.silent_failures += 1;
             }
+        } else if !last.est.healthy {
+            m.flagged_within_3sigma += 1;
         }
     }
     for (k, e) in errs.iter().enumerate() {

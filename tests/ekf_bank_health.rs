@@ -1,0 +1,121 @@
+//! Health honest (issue #10): the quarter-car bank must not end a run confident and wrong.
+//! Replays the runs of `canekf validate --runs 50 --seed 1 --braking decel|ramp-hold
+//! [--sensors wheel-speeds,brake,accel]` that ended with the mass outside its 3σ band while
+//! the health column said "ok" before the torque-rate change detection
+//! (`Bank::torque_manoeuvre`, docs/ESTIMATOR.md "Consistency"): the torque state ran on past
+//! the knee of a ramp at σ ≈ 1 N·m, 20–30 N·m off, and the speed and mass took the error.
+
+use canekf::ekf::bank::BankConfig;
+use canekf::sim::{SensorKind, SensorSpec, SimConfig};
+use canekf::surface::Surface;
+use canekf::validation::{Braking, FilterChoice, RunResult, RunSpec, draw_run, run_one};
+use canekf::vehicle::Vehicle;
+
+/// Runs per surface in one `canekf validate --runs 50` call (the draws follow each other).
+const RUNS: usize = 50;
+
+/// Wheel speed, brake torque and a_x at their default rates and noise.
+fn with_ax() -> Vec<SensorSpec> {
+    [
+        SensorKind::WheelSpeeds,
+        SensorKind::Brake,
+        SensorKind::Accel,
+    ]
+    .into_iter()
+    .map(SensorSpec::default_for)
+    .collect()
+}
+
+/// Run `index` (0-based) of `surface` as `canekf validate --runs 50 --seed 1` draws it
+/// (every surface in `Surface::ALL` order, 50 draws each).
+fn validate_run(
+    surface: Surface,
+    index: usize,
+    braking: Braking,
+    sensors: &[SensorSpec],
+) -> RunSpec {
+    let vehicle = Vehicle::default();
+    let mut rng = canekf::sim::rng::Rng::new(1);
+    let k = Surface::ALL
+        .iter()
+        .position(|s| *s == surface)
+        .expect("a class");
+    let mut spec = None;
+    for _ in 0..=(k * RUNS + index) {
+        spec = Some(draw_run(
+            &mut rng,
+            surface,
+            &vehicle,
+            sensors,
+            1.0,
+            FilterChoice::Bank(BankConfig::tier_a()),
+        ));
+    }
+    let mut spec = spec.expect("drawn");
+    spec.braking = braking;
+    spec
+}
+
+/// (run, |e_m|/σ at the end, health at the end, mean (T̂_b − T_b)²/σ_T² after onset).
+fn replay(
+    surface: Surface,
+    index: usize,
+    braking: Braking,
+    sensors: &[SensorSpec],
+) -> (RunResult, f64, bool, f64) {
+    let spec = validate_run(surface, index, braking, sensors);
+    let r = run_one(&spec, &Vehicle::default()).expect("valid run");
+    let last = r.rows.last().expect("rows");
+    let z = (last.est.mass - spec.mass_true).abs() / last.est.mass_sd;
+    let t2: Vec<f64> = r
+        .rows
+        .iter()
+        .filter(|row| row.est.t >= r.onset)
+        .filter_map(|row| row.torque)
+        .filter(|(_, sd)| *sd > 0.0)
+        .map(|(e, sd)| (e / sd).powi(2))
+        .collect();
+    let t2 = t2.iter().sum::<f64>() / t2.len().max(1) as f64;
+    let healthy = last.est.healthy;
+    (r, z, healthy, t2)
+}
+
+#[test]
+fn runs_that_ended_confident_and_wrong_are_covered_or_flagged() {
+    // (surface, run index, braking, with a_x): every one ended |e_m| > 3σ with health "ok"
+    // before (z 3.0–5.3), its torque state's mean e²/σ² 10–27 over the stop.
+    let cases = [
+        (Surface::DryAsphalt, 25, Braking::Decel, true),
+        (Surface::WetAsphalt, 35, Braking::Decel, true),
+        (Surface::Cobblestone, 9, Braking::Decel, true),
+        (Surface::Cobblestone, 26, Braking::Decel, true),
+        (Surface::Snow, 27, Braking::Decel, true),
+        (Surface::WetAsphalt, 23, Braking::Decel, false),
+        (Surface::WetAsphalt, 39, Braking::Decel, false),
+        (Surface::WetAsphalt, 32, Braking::RampHold, true),
+        (Surface::Cobblestone, 2, Braking::RampHold, true),
+    ];
+    for (surface, index, braking, ax) in cases {
+        let sensors = if ax {
+            with_ax()
+        } else {
+            SimConfig::default_sensors()
+        };
+        let (r, z, healthy, t2) = replay(surface, index, braking, &sensors);
+        eprintln!(
+            "{surface} run {index} (seed {}) {braking:?} a_x {ax}: |e_m|/σ {z:.2}, healthy \
+             {healthy}, torque e²/σ² {t2:.2}, {} rows",
+            r.spec.seed,
+            r.rows.len()
+        );
+        assert!(
+            z <= 3.0 || !healthy,
+            "{surface} run {index} {braking:?} a_x {ax}: mass {z:.2}σ off with health ok"
+        );
+        // The torque state's σ covers its error (mean e²/σ² 1 for a consistent filter).
+        assert!(
+            t2 <= 3.0,
+            "{surface} run {index} {braking:?} a_x {ax}: torque e²/σ² {t2:.2}"
+        );
+    }
+}
