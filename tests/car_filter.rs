@@ -191,3 +191,31 @@ fn a_gentle_hold_at_the_brake_threshold_does_not_drive_the_mass_away() {
         assert!((last.mass - spec.mass_true).abs() <= 3.0 * last.mass_sd);
     }
 }
+
+#[test]
+fn decel_on_soft_tyres_keeps_the_speed() {
+    // Cobblestone (peak slip 40 %: κ ≈ 0.12–0.17 against the prior's 0.04) and snow (near its
+    // peak in decel: the slip per μ grows to 0.2). The offset e (grade + bias) has only the
+    // 0.2 s of free rolling before the brake, and a drive-to-brake transition on a slipping
+    // driven axle tilted it; frozen while braking, it let v̂ drift 0.2–0.4 m/s below the truth
+    // (10 runs each: 0.153 and 0.178 m/s). The wheels now also correct e while braking.
+    for (surface, n) in [(Surface::Cobblestone, 10), (Surface::Snow, 10)] {
+        let rs = runs(surface, Braking::Decel, true, n);
+        let m = evaluate(&rs);
+        show(
+            &format!("decel {surface} + a_x"),
+            &m,
+            &observable_errors(&rs),
+        );
+        assert!(m.v_rmse <= 0.1, "{surface}: v RMSE {}", m.v_rmse);
+        assert!(m.mass_cover_3sigma >= 0.95, "{surface}: {m:?}");
+        assert!(m.mu_rmse <= 0.02, "{surface}: μ RMSE {}", m.mu_rmse);
+        assert_eq!(m.nan_runs, 0);
+        // The harness's observable-only figure agrees with the test's own split.
+        let obs = observable_errors(&rs);
+        assert_eq!(m.mass_observable_runs, obs.len());
+        if let Some(x) = m.mass_rmse_observable_pct {
+            assert!((x - rms(&obs)).abs() < 1e-9, "{x} against {}", rms(&obs));
+        }
+    }
+}

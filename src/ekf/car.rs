@@ -91,8 +91,10 @@ pub struct CarConfig {
     /// region: snow's peak is near 6 %): not fused, and while braking the mass is closed
     /// to the end of the braking event (a locking wheel's brake torque is not its tyre force).
     pub deep_slip: f64,
-    /// Process noise of v while it is dead-reckoned from a_x ((m/s)²/s).
+    /// Process noise of v while it is dead-reckoned from a_x ((m/s)²/s), and while braking
+    /// (the wheels slip by κ·μ, so v̂ is held to the dead reckoning more tightly).
     pub q_v_ax: f64,
+    pub q_v_ax_braking: f64,
     /// σ added to the offset c when a braking event starts (m/s²).
     pub c_sd_onset: f64,
     /// The mass learns only while the brake torque moves: up to this long (s) after the
@@ -103,6 +105,12 @@ pub struct CarConfig {
     pub steady_s: f64,
     /// A braking event ends once the torque has stayed below the threshold this long (s).
     pub release_s: f64,
+    /// While braking with a_x (and no wheel in deep slip) the wheels also correct the offset
+    /// e: in a steady deceleration the wheels' slope is v̇·(1 − κμ), so e (grade + bias) is
+    /// observable, whereas the 0.2 s of free rolling before a brake onset leave it at
+    /// σ ≈ 0.1–0.3 m/s² and a drive-to-brake transition can tilt it. On deep slip e goes
+    /// back to its value at the onset (the wheels sliding into it have tilted it).
+    pub e_while_braking: bool,
 }
 
 impl Default for CarConfig {
@@ -126,13 +134,15 @@ impl Default for CarConfig {
             brake_sd_nm: 5.0,
             block_s: 0.05,
             kappa0: 0.04,
-            kappa_sd0: 0.03,
+            kappa_sd0: 0.045,
             q_kappa: 1e-5,
             deep_slip: 0.01,
             q_v_ax: 1e-3,
+            q_v_ax_braking: 1e-4,
             c_sd_onset: 0.5,
             steady_s: 1.0,
             release_s: 0.3,
+            e_while_braking: true,
         }
     }
 }
@@ -212,7 +222,7 @@ pub struct CarFilter {
     was_braking: bool,
     below_since: f64,
     /// While braking with a_x: the speed dead-reckoned from a_x alone since the brake
-    /// onset (never corrected by the wheels), and the onset's time: a wheel slower than it
+    /// onset with e as it was then (never corrected by the wheels), and the onset's time: a wheel slower than it
     /// by more than the tolerance slips beyond the tyre's linear region.
     v_dr: Option<f64>,
     t_brake0: f64,
@@ -225,6 +235,8 @@ pub struct CarFilter {
     tb_hi: f64,
     t_moved: f64,
     tb_t: f64,
+    /// The offset e and its σ at the brake onset: the dead reckoning v_dr runs on it.
+    e_onset: (f64, f64),
 }
 
 impl CarFilter {
@@ -275,6 +287,7 @@ impl CarFilter {
             tb_hi: 0.0,
             t_moved: f64::NEG_INFINITY,
             tb_t: f64::NEG_INFINITY,
+            e_onset: (0.0, 0.0),
         };
         f.reset_state(0.0);
         f
@@ -344,6 +357,19 @@ impl CarFilter {
         }
     }
 
+    /// Deep slip: the wheels sliding into it have tilted e since the onset; back to e at
+    /// the onset, its cross-covariances dropped (the block-diagonal P stays positive).
+    fn restore_e_onset(&mut self) {
+        let (e, sd) = self.e_onset;
+        let pee = self.p[(E, E)].max(sd * sd);
+        for k in 0..N {
+            self.p[(E, k)] = 0.0;
+            self.p[(k, E)] = 0.0;
+        }
+        self.x[E] = e;
+        self.p[(E, E)] = pee;
+    }
+
     /// Whether v is dead-reckoned from a fresh a_x sample.
     fn ax_mode(&self) -> bool {
         self.have_accel && self.t - self.ax_t < 0.2
@@ -385,7 +411,7 @@ impl CarFilter {
                 && ax_mode
                 && !self.standstill
             {
-                *vd = (*vd + h * vdot).max(0.0);
+                *vd = (*vd + h * (self.ax_last - self.e_onset.0)).max(0.0);
             }
             let phi = Mat4::identity() + a * h;
             let q_c = if self.mass_open() {
@@ -396,6 +422,8 @@ impl CarFilter {
             let q_w = (self.cfg.q_w_rel * w).powi(2);
             let q_v = if self.standstill {
                 0.0
+            } else if ax_mode && self.braking() {
+                self.cfg.q_v_ax_braking
             } else if ax_mode {
                 self.cfg.q_v_ax
             } else {
@@ -549,7 +577,7 @@ impl CarFilter {
             let reference = vd * (1.0 - kappa * mu);
             let tol = 3.0 * r.sqrt()
                 + self.cfg.deep_slip * reference
-                + (3.0 * self.p[(E, E)].max(0.0).sqrt() + 0.02) * (t - self.t_brake0).max(0.0);
+                + (3.0 * self.e_onset.1 + 0.02) * (t - self.t_brake0).max(0.0);
             !self.standstill && vd > self.cfg.v_gate && reference - z > tol
         } else {
             let excess = (h - z) / v.max(0.5);
@@ -564,6 +592,9 @@ impl CarFilter {
                 if !self.lock_latched {
                     // The samples just before were already past the tyre's peak.
                     self.block = Block::default();
+                    if self.cfg.e_while_braking {
+                        self.restore_e_onset();
+                    }
                 }
                 self.lock_latched = true;
             }
@@ -604,8 +635,8 @@ impl CarFilter {
             }
         } else if self.ax_mode() && self.braking() {
             // While braking the wheels slip by an uncertain amount (the tyre's curve bends
-            // toward its peak): they correct v and κ, not the accelerometer's offset e,
-            // which is the grade and the bias and was learnt rolling freely.
+            // toward its peak): they correct v, κ and (`e_while_braking`, no deep slip in
+            // this event) the offset e, never the mass or c.
             let ph = self.p * hr;
             let s = hr.dot(&ph) + r;
             let nu = z - h;
@@ -613,7 +644,9 @@ impl CarFilter {
             if s > 0.0 && nis.is_finite() && nis <= 50.0 {
                 let mut k = ph / s;
                 k[W] = 0.0;
-                k[E] = 0.0;
+                if !(self.cfg.e_while_braking && self.braking() && !self.lock_latched) {
+                    k[E] = 0.0;
+                }
                 k[C] = 0.0;
                 let ikh = Mat4::identity() - k * hr.transpose();
                 let p = ikh * self.p * ikh.transpose() + k * k.transpose() * r;
@@ -920,6 +953,7 @@ impl Estimator for CarFilter {
                     self.flush_block();
                     self.p[(C, C)] += self.cfg.c_sd_onset.powi(2);
                     self.v_dr = (self.have_accel && !self.standstill).then_some(self.x[V]);
+                    self.e_onset = (self.x[E], self.p[(E, E)].max(0.0).sqrt());
                     self.t_brake0 = m.t;
                 }
                 if !self.was_braking {

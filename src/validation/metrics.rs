@@ -78,6 +78,11 @@ pub struct Metrics {
     pub mass_move_locked_pct: Option<f64>,
     /// Runs in which the wheel locked.
     pub locked_runs: usize,
+    /// Runs whose summary says the mass was observable (`Summary::mass_observable`), and
+    /// the mass RMSE at the end over those runs only (%; `None` without one). The others
+    /// keep their prior, honestly: their figure is the prior's spread.
+    pub mass_observable_runs: usize,
+    pub mass_rmse_observable_pct: Option<f64>,
 }
 
 /// The reported probability at which a class counts as claimed.
@@ -197,6 +202,7 @@ pub fn evaluate(results: &[RunResult]) -> Metrics {
     let mut covered = 0usize;
     let mut lock_move = None;
     let mut settle = Vec::with_capacity(results.len());
+    let mut observable = Vec::new();
     for r in results {
         settle.push(settle_time(r, SETTLE_BAND_PCT));
         let mt = r.spec.mass_true;
@@ -205,6 +211,9 @@ pub fn evaluate(results: &[RunResult]) -> Metrics {
         }
         let last = r.rows.last().expect("a run has rows");
         errs[3].push(100.0 * (last.est.mass / mt - 1.0));
+        if r.summary.mass_observable {
+            observable.push(100.0 * (last.est.mass / mt - 1.0));
+        }
         let right = r.spec.road().right_classes();
         let is_right = |s: Option<Surface>| s.is_some_and(|s| right.contains(&s));
         ok05 += is_right(at(r, 0.5).est.surface) as usize;
@@ -258,6 +267,8 @@ pub fn evaluate(results: &[RunResult]) -> Metrics {
     m.class_claim_precision = (claims > 0).then(|| claims_right as f64 / claims as f64);
     m.mass_cover_3sigma = covered as f64 / results.len() as f64;
     m.mass_move_locked_pct = lock_move;
+    m.mass_observable_runs = observable.len();
+    m.mass_rmse_observable_pct = (!observable.is_empty()).then(|| rms(&observable));
     m.mu_rmse = rms(&mu);
     m.v_rmse = rms(&v);
     m.slip_rmse = rms(&lam);
