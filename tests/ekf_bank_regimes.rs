@@ -168,3 +168,74 @@ fn a_class_that_stops_fitting_is_not_claimed() {
         }
     }
 }
+
+/// The protocol runs among the first `n` draws on `surface` (as `canekf validate --surface S`
+/// draws them) whose friction scale lies in `scales`, slip-controlled on the road `toward`
+/// gives (Table 1 coefficients).
+fn slip_runs_scaled(
+    surface: Surface,
+    toward: Option<(Surface, f64)>,
+    sensors: &[SensorSpec],
+    n: usize,
+    scales: std::ops::RangeInclusive<f64>,
+) -> Vec<RunResult> {
+    let vehicle = Vehicle::default();
+    let mut rng = canekf::sim::rng::Rng::new(1);
+    (0..n)
+        .map(|_| {
+            draw_run(
+                &mut rng,
+                surface,
+                &vehicle,
+                sensors,
+                1.0,
+                FilterChoice::Bank(BankConfig::tier_a()),
+            )
+        })
+        .filter(|spec| scales.contains(&spec.friction_scale))
+        .map(|mut spec| {
+            spec.toward = Some(toward).flatten();
+            run_one(&spec, &vehicle).expect("valid run")
+        })
+        .collect()
+}
+
+#[test]
+fn a_road_between_wet_and_dry_is_not_claimed_dry_with_ax() {
+    // A wet road 30 % of the way toward dry at friction scale 1.06–1.10 fits Table 1 dry at
+    // scale ≈ 0.89 at the slip controller's operating point (λ 0.08) as well as wet at
+    // ≈ 1.21: `canekf validate --surface wet-asphalt --between dry-asphalt:0.3 --sensors
+    // wheel-speeds,brake,accel` claimed dry in 5 of its 31 claims (precision 0.84), all at
+    // these scales. What separates them is the curve's shape below the operating point (the
+    // local slope dμ/dλ: 2.3 for the road, 3.6 for dry at 0.89), which rule (ix) weighs in
+    // the a_x samples: 1 wrong claim of 27 is left (0.96). The counterpart, Table 1 dry at
+    // scale 0.90–0.92 (where wet fits at ≈ 1.25), must still be claimed dry.
+    let sensors = with_ax();
+    let between = slip_runs_scaled(
+        Surface::WetAsphalt,
+        Some((Surface::DryAsphalt, 0.3)),
+        &sensors,
+        50,
+        1.06..=1.10,
+    );
+    assert!(between.len() >= 5, "{} between runs", between.len());
+    let wrong = between
+        .iter()
+        .filter(|r| {
+            r.rows
+                .last()
+                .and_then(|row| canekf::validation::metrics::claimed(&row.est))
+                == Some(Surface::DryAsphalt)
+        })
+        .count();
+    assert!(
+        wrong <= 1,
+        "dry claimed in {wrong} of {} runs",
+        between.len()
+    );
+    let dry = slip_runs_scaled(Surface::DryAsphalt, None, &sensors, 50, 0.90..=0.92);
+    assert!(dry.len() >= 3, "{} dry runs", dry.len());
+    let m = metrics(Surface::DryAsphalt, &dry);
+    assert_eq!(m.class_claimed, 1.0, "Table 1 dry claims {m:?}");
+    assert_eq!(m.class_claim_precision, Some(1.0));
+}

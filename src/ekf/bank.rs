@@ -373,11 +373,55 @@ pub struct Bank<const N: usize, Q> {
     wheel_locked: bool,
     /// An a_x sample has been received (the sliding friction is then measured at a lock).
     seen_accel: bool,
+    /// The braking event's measured deceleration (a_x) against every class's curve shape
+    /// ([`Bank::shape_separates`]).
+    shape_ax: ShapeFit,
 }
 
 /// Index of the largest value (the first of equals).
 fn argmax(p: &[f64; K]) -> usize {
     (0..K).fold(0, |b, i| if p[i] > p[b] { i } else { b })
+}
+
+/// A claim needs the measured deceleration to fit the claimed class's curve shape better than
+/// every rival's by this much: the difference of their residual sums of squares in units of the
+/// measurement's noise variance (twice the log-likelihood ratio; 9.2 = a ratio of 100).
+const SHAPE_MARGIN: f64 = 9.2;
+/// A rival class blocks a claim only at a plausible friction scale: its least-squares scale
+/// within 1 ± this.
+const SHAPE_RIVAL_TOL: f64 = 0.3;
+
+/// Least-squares fit of measured deceleration samples y_i against each class's curve
+/// shape f_k,i = g·μ_k(λ̂_i) with a free scale c_k: the sums Σy², Σy·f_k, Σf_k² and the count.
+/// The residual min_c Σ(y − c·f_k)² = Σy² − (Σy·f_k)²/Σf_k² needs no stored samples.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct ShapeFit {
+    n: usize,
+    yy: f64,
+    yf: [f64; K],
+    ff: [f64; K],
+}
+
+impl ShapeFit {
+    fn add(&mut self, y: f64, f: [f64; K]) {
+        if !y.is_finite() || f.iter().any(|v| !v.is_finite()) {
+            return;
+        }
+        self.n += 1;
+        self.yy += y * y;
+        for ((yf, ff), fk) in self.yf.iter_mut().zip(self.ff.iter_mut()).zip(f) {
+            *yf += y * fk;
+            *ff += fk * fk;
+        }
+    }
+
+    /// Class k's least-squares scale and residual sum of squares.
+    fn fit(&self, k: usize) -> Option<(f64, f64)> {
+        (self.n > 0 && self.ff[k] > 0.0).then(|| {
+            let c = self.yf[k] / self.ff[k];
+            (c, (self.yy - c * self.yf[k]).max(0.0))
+        })
+    }
 }
 
 impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
@@ -437,6 +481,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             recent: std::collections::VecDeque::new(),
             wheel_locked: false,
             seen_accel: false,
+            shape_ax: ShapeFit::default(),
         }
     }
 
@@ -491,6 +536,76 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
     fn claim_holds(&self) -> bool {
         self.ident_class == Some(self.map)
             && (self.members[self.map].ekf.x[Q::S] - 1.0).abs() <= self.cfg.ident_scale_tol
+            && self.shape_separates(self.map)
+    }
+
+    /// (ix) Whether the event's measured deceleration separates class `c`'s curve shape from
+    /// every other class's: each class's curve is fitted to the a_x samples of the stop
+    /// against the most probable class's slip with its own free scale ([`ShapeFit`]), and
+    /// every rival whose fitted scale is plausible (within 1 ± `SHAPE_RIVAL_TOL`) must leave a
+    /// residual sum of squares larger than c's by `SHAPE_MARGIN` noise variances σ_a². At a
+    /// slip controller's operating point the scales make every class fit; what separates
+    /// them is the local slope dμ/dλ, seen in the force while the slip sweeps up to it. No
+    /// a_x: no test (the wheel-equation force, (T_b + J·ω̇)/r, was tried and rejected:
+    /// docs/ESTIMATOR.md, "Regimes and roads").
+    fn shape_separates(&self, c: usize) -> bool {
+        self.shape_margins(c)
+            .iter()
+            .all(|m| m.is_none_or(|m| m >= SHAPE_MARGIN))
+    }
+
+    /// The shape evidence for class `c` against every rival k: (RSS_k − RSS_c)/σ_a² of the
+    /// a_x fit; None for an excluded class, without a_x samples, or when k's fitted scale is
+    /// implausible (beyond 1 ± `SHAPE_RIVAL_TOL`).
+    fn shape_margins(&self, c: usize) -> [Option<f64>; K] {
+        let cfg = &self.cfg;
+        let var = cfg.ax_sd.powi(2);
+        let mut out = [None; K];
+        let Some((_, rc)) = self.shape_ax.fit(c) else {
+            return out;
+        };
+        if var <= 0.0 {
+            return out;
+        }
+        for (k, o) in out.iter_mut().enumerate() {
+            if k == c || cfg.class_prior[k] <= 0.0 {
+                continue;
+            }
+            if let Some((sk, rk)) = self.shape_ax.fit(k)
+                && (sk - 1.0).abs() <= SHAPE_RIVAL_TOL
+            {
+                *o = Some((rk - rc) / var);
+            }
+        }
+        out
+    }
+
+    /// One a_x sample: the measured deceleration b̂_a − a_x against every class's curve at the
+    /// most probable class's slip (braking, rolling above the speed gate, not locked).
+    fn shape_accel_sample(&mut self, ax: f64) {
+        let mb = &self.members[self.map];
+        let (lam, _, _) = mb.model.slip(&mb.ekf.x);
+        if !(self.initialised
+            && self.braking()
+            && !self.standstill
+            && !self.wheel_locked
+            && mb.ekf.x[Q::V] >= self.cfg.v_gate
+            && lam <= self.cfg.lock_slip)
+        {
+            return;
+        }
+        let y = mb.ekf.x[Q::B] - ax;
+        let f = self.shape_curves(lam);
+        self.shape_ax.add(y, f);
+    }
+
+    /// g·μ_k(λ) for every class's (unscaled) curve.
+    fn shape_curves(&self, lam: f64) -> [f64; K] {
+        let mut f = [0.0; K];
+        for (o, m) in f.iter_mut().zip(&self.members) {
+            *o = G * m.model.curve().mu(lam);
+        }
+        f
     }
 
     /// Class probabilities in [`Surface::ALL`] order.
@@ -1519,6 +1634,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
                 self.ident_class = None;
                 self.ident_count = [0; K];
                 self.locked_in_event = false;
+                self.shape_ax = ShapeFit::default();
             }
             EventEdge::Ended => self.close_event(e),
             EventEdge::None => {}
@@ -1597,6 +1713,7 @@ impl<const N: usize, Q: ClassModel<N>> Estimator for Bank<N, Q> {
                     self.predict_to(m.t);
                     if !self.stale {
                         self.update_all(MeasKind::Accel, m.value, cfg.ax_sd.powi(2));
+                        self.shape_accel_sample(m.value);
                     }
                 }
                 None
