@@ -208,8 +208,9 @@ fn a_road_between_wet_and_dry_is_not_claimed_dry_with_ax() {
     // wheel-speeds,brake,accel` claimed dry in 5 of its 31 claims (precision 0.84), all at
     // these scales. What separates them is the curve's shape below the operating point (the
     // local slope dμ/dλ: 2.3 for the road, 3.6 for dry at 0.89), which rule (ix) weighs in
-    // the a_x samples: 1 wrong claim of 27 is left (0.96). The counterpart, Table 1 dry at
-    // scale 0.90–0.92 (where wet fits at ≈ 1.25), must still be claimed dry.
+    // the a_x samples: 1 wrong claim of 27 is left (0.96). Here, 14 draws: dry claimed in 5
+    // without rule (ix) (measured with `SHAPE_MARGIN` = −∞), 0–1 with it. The counterpart,
+    // Table 1 dry at scale 0.90–0.92 (where wet fits at ≈ 1.25), must still be claimed dry.
     let sensors = with_ax();
     let between = slip_runs_scaled(
         Surface::WetAsphalt,
