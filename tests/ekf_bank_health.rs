@@ -5,26 +5,16 @@
 //! (`Bank::torque_manoeuvre`, docs/ESTIMATOR.md "Consistency"): the torque state ran on past
 //! the knee of a ramp at σ ≈ 1 N·m, 20–30 N·m off, and the speed and mass took the error.
 
-use canekf::ekf::bank::BankConfig;
-use canekf::sim::{SensorKind, SensorSpec, SimConfig};
+mod bank_draws;
+use bank_draws::{draw_bank, with_ax};
+
+use canekf::sim::{SensorSpec, SimConfig};
 use canekf::surface::Surface;
-use canekf::validation::{Braking, FilterChoice, RunResult, RunSpec, draw_run, run_one};
+use canekf::validation::{Braking, RunResult, RunSpec, run_one};
 use canekf::vehicle::Vehicle;
 
 /// Runs per surface in one `canekf validate --runs 50` call (the draws follow each other).
 const RUNS: usize = 50;
-
-/// Wheel speed, brake torque and a_x at their default rates and noise.
-fn with_ax() -> Vec<SensorSpec> {
-    [
-        SensorKind::WheelSpeeds,
-        SensorKind::Brake,
-        SensorKind::Accel,
-    ]
-    .into_iter()
-    .map(SensorSpec::default_for)
-    .collect()
-}
 
 /// Run `index` (0-based) of `surface` as `canekf validate --runs 50 --seed 1` draws it
 /// (every surface in `Surface::ALL` order, 50 draws each).
@@ -42,14 +32,7 @@ fn validate_run(
         .expect("a class");
     let mut spec = None;
     for _ in 0..=(k * RUNS + index) {
-        spec = Some(draw_run(
-            &mut rng,
-            surface,
-            &vehicle,
-            sensors,
-            1.0,
-            FilterChoice::Bank(BankConfig::tier_a()),
-        ));
+        spec = Some(draw_bank(&mut rng, surface, &vehicle, sensors));
     }
     let mut spec = spec.expect("drawn");
     spec.braking = braking;

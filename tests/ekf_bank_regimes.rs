@@ -2,23 +2,13 @@
 //! wheel lock, a deceleration request. Reduced Monte Carlo runs drawn as `canekf validate`
 //! draws them (docs/ESTIMATOR.md, "Regimes and roads", has the 50-run figures).
 
-use canekf::ekf::bank::BankConfig;
-use canekf::sim::{SensorKind, SensorSpec, SimConfig};
-use canekf::surface::Surface;
-use canekf::validation::{Braking, FilterChoice, Metrics, RunResult, draw_run, evaluate, run_one};
-use canekf::vehicle::Vehicle;
+mod bank_draws;
+use bank_draws::{draw_bank, with_ax};
 
-/// Wheel speed, brake torque and a_x at their default rates and noise.
-fn with_ax() -> Vec<SensorSpec> {
-    [
-        SensorKind::WheelSpeeds,
-        SensorKind::Brake,
-        SensorKind::Accel,
-    ]
-    .into_iter()
-    .map(SensorSpec::default_for)
-    .collect()
-}
+use canekf::sim::{SensorSpec, SimConfig};
+use canekf::surface::Surface;
+use canekf::validation::{Braking, Metrics, RunResult, evaluate, run_one};
+use canekf::vehicle::Vehicle;
 
 /// `n` protocol runs per surface (the validate draws: mass guess ±30 %, friction scale
 /// 0.9–1.1) with `braking` and `sensors`.
@@ -30,14 +20,7 @@ fn runs(braking: Braking, sensors: &[SensorSpec], n: u64) -> Vec<(Surface, Vec<R
         .map(|&s| {
             let results = (0..n)
                 .map(|_| {
-                    let mut spec = draw_run(
-                        &mut rng,
-                        s,
-                        &vehicle,
-                        sensors,
-                        1.0,
-                        FilterChoice::Bank(BankConfig::tier_a()),
-                    );
+                    let mut spec = draw_bank(&mut rng, s, &vehicle, sensors);
                     spec.braking = braking;
                     run_one(&spec, &vehicle).expect("valid run")
                 })
@@ -123,14 +106,7 @@ fn slip_runs_on(
     let mut rng = canekf::sim::rng::Rng::new(1);
     (0..n)
         .map(|_| {
-            let mut spec = draw_run(
-                &mut rng,
-                surface,
-                &vehicle,
-                sensors,
-                1.0,
-                FilterChoice::Bank(BankConfig::tier_a()),
-            );
+            let mut spec = draw_bank(&mut rng, surface, &vehicle, sensors);
             spec.coefficients = coefficients;
             spec.toward = toward;
             run_one(&spec, &vehicle).expect("valid run")
@@ -182,16 +158,7 @@ fn slip_runs_scaled(
     let vehicle = Vehicle::default();
     let mut rng = canekf::sim::rng::Rng::new(1);
     (0..n)
-        .map(|_| {
-            draw_run(
-                &mut rng,
-                surface,
-                &vehicle,
-                sensors,
-                1.0,
-                FilterChoice::Bank(BankConfig::tier_a()),
-            )
-        })
+        .map(|_| draw_bank(&mut rng, surface, &vehicle, sensors))
         .filter(|spec| scales.contains(&spec.friction_scale))
         .map(|mut spec| {
             spec.toward = Some(toward).flatten();
