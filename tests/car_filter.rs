@@ -2,14 +2,14 @@
 //! `canekf validate --vehicle car` draws its runs (mass guess ±30 %, grade ±6 %, friction
 //! scale 0.9–1.1), on a modest run count: issue #10's whole-car targets.
 
-use canekf::ekf::bank::BankConfig;
+mod bank_draws;
+use bank_draws::draw_bank;
+
 use canekf::sim::rng::Rng;
 use canekf::sim::{SensorKind, SensorSpec};
 use canekf::surface::Surface;
 use canekf::validation::car::{CarFilters, CarPlant};
-use canekf::validation::{
-    Braking, FilterChoice, Metrics, RunResult, RunSpec, draw_run, evaluate, run_with,
-};
+use canekf::validation::{Braking, Metrics, RunResult, RunSpec, evaluate, run_with};
 use canekf::vehicle::{CarVehicle, Vehicle};
 
 fn sensors(accel: bool) -> Vec<SensorSpec> {
@@ -34,14 +34,7 @@ fn runs(surface: Surface, braking: Braking, accel: bool, n: usize) -> Vec<RunRes
         .map(|_| {
             let spec = RunSpec {
                 braking,
-                ..draw_run(
-                    &mut rng,
-                    surface,
-                    &vehicle,
-                    &s,
-                    1.0,
-                    FilterChoice::Bank(BankConfig::tier_a()),
-                )
+                ..draw_bank(&mut rng, surface, &vehicle, &s)
             };
             run_with(&plant, &filters, &spec).expect("a run")
         })
@@ -146,14 +139,7 @@ fn protocol_run(surface: Surface, braking: Braking, k: usize) -> RunSpec {
     let mut rng = Rng::new(1);
     let mut spec = None;
     for _ in 0..=k {
-        spec = Some(draw_run(
-            &mut rng,
-            surface,
-            &vehicle,
-            &s,
-            1.0,
-            FilterChoice::Bank(BankConfig::tier_a()),
-        ));
+        spec = Some(draw_bank(&mut rng, surface, &vehicle, &s));
     }
     RunSpec {
         braking,

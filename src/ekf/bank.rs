@@ -368,9 +368,6 @@ pub struct Bank<const N: usize, Q> {
     ident_class: Option<usize>,
     /// The event saw a locked wheel while rolling: no identification in it.
     locked_in_event: bool,
-    /// The consistency monitor's verdict at the last wheel-speed update: an inconsistent
-    /// filter's class is not reported.
-    healthy_now: bool,
     /// Recent wheel-speed samples (t, ω) for the measured deceleration.
     recent: std::collections::VecDeque<(f64, f64)>,
     /// The last wheel-speed sample showed the wheel locked while the car rolls
@@ -485,7 +482,6 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             ident_count: [0; K],
             ident_class: None,
             locked_in_event: false,
-            healthy_now: true,
             recent: std::collections::VecDeque::new(),
             wheel_locked: false,
             seen_accel: false,
@@ -1446,7 +1442,6 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             self.flipped = true;
         }
         let healthy = self.tally.monitor.consistent() && !implausible && !self.flipped;
-        self.healthy_now = healthy;
 
         self.tally.count(healthy);
         let est = sanitize(self.estimate(t, nis, healthy), self.tally.last.as_ref());
