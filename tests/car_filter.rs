@@ -9,7 +9,9 @@ use canekf::sim::rng::Rng;
 use canekf::sim::{SensorKind, SensorSpec};
 use canekf::surface::Surface;
 use canekf::validation::car::{CarFilters, CarPlant};
-use canekf::validation::{Braking, Metrics, RunResult, RunSpec, evaluate, run_with};
+use canekf::validation::{
+    Braking, Metrics, PEDAL_TRANSFER_RANGE, RunResult, RunSpec, evaluate, run_with,
+};
 use canekf::vehicle::{CarVehicle, Vehicle};
 
 fn sensors(accel: bool) -> Vec<SensorSpec> {
@@ -21,6 +23,17 @@ fn sensors(accel: bool) -> Vec<SensorSpec> {
 }
 
 fn runs(surface: Surface, braking: Braking, accel: bool, n: usize) -> Vec<RunResult> {
+    runs_with(surface, braking, accel, n, PEDAL_TRANSFER_RANGE)
+}
+
+/// As [`runs`], with the pedal transfer's coast drawn from `pedal_transfer` (s).
+fn runs_with(
+    surface: Surface,
+    braking: Braking,
+    accel: bool,
+    n: usize,
+    pedal_transfer: (f64, f64),
+) -> Vec<RunResult> {
     let c = CarVehicle::default();
     let vehicle = Vehicle {
         mass_kg: c.mass_kg,
@@ -34,6 +47,7 @@ fn runs(surface: Surface, braking: Braking, accel: bool, n: usize) -> Vec<RunRes
         .map(|_| {
             let spec = RunSpec {
                 braking,
+                pedal_transfer,
                 ..draw_bank(&mut rng, surface, &vehicle, &s)
             };
             run_with(&plant, &filters, &spec).expect("a run")
@@ -204,4 +218,72 @@ fn decel_on_soft_tyres_keeps_the_speed() {
             assert!((x - rms(&obs)).abs() < 1e-9, "{x} against {}", rms(&obs));
         }
     }
+}
+
+/// Mean of the values.
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+#[test]
+fn a_brake_from_a_coast_gives_the_mass_on_snow() {
+    // A driver lifts off 0.3–0.8 s before the brake: the drive force leaves then, c learns
+    // the coast, and the hold's force step carries the mass. Cruising straight into the
+    // brake (the drive leaving at the onset) the step carries none, c is re-opened, and the
+    // runs keep their prior (session 8: 47–50 of 50 "not observable", 13.4 %).
+    let coast = runs(Surface::Snow, Braking::RampHold, true, 12);
+    let m = evaluate(&coast);
+    let obs = observable_errors(&coast);
+    show("ramp-hold snow + a_x, from a coast", &m, &obs);
+    assert!(obs.len() >= 4, "{} observable runs", obs.len());
+    assert!(rms(&obs) <= 6.0, "observable mass RMSE {:.2} %", rms(&obs));
+    assert!(m.mass_rmse_pct[3] <= 8.0, "{:?}", m.mass_rmse_pct);
+    assert!(m.mass_cover_3sigma >= 0.9, "{m:?}");
+    assert_eq!(m.nan_runs, 0);
+    let cruise = runs_with(Surface::Snow, Braking::RampHold, true, 12, (0.0, 0.0));
+    let mc = evaluate(&cruise);
+    show(
+        "ramp-hold snow + a_x, cruise into the brake",
+        &mc,
+        &observable_errors(&cruise),
+    );
+    assert!(
+        observable_errors(&cruise).len() <= 2,
+        "the drive leaving at the onset must not read as mass"
+    );
+    assert!(mc.mass_cover_3sigma >= 0.9, "{mc:?}");
+}
+
+#[test]
+fn soft_tyres_spin_down_without_biasing_the_mass() {
+    // On cobblestone (slip 2–4 % at 0.2–0.3 g) the slip's growth in the brake ramp takes
+    // 50–120 N of the brake torque into the wheels' spin-down; with the wheels' inertia at
+    // the body's deceleration the observable runs came out 2.7 % low (dry 0.7 %, 50 runs).
+    // The inertia term now follows the wheels' own speed.
+    let dry = observable_errors(&runs(Surface::DryAsphalt, Braking::Decel, true, 20));
+    let cob = observable_errors(&runs(Surface::Cobblestone, Braking::Decel, true, 20));
+    println!(
+        "FIGURE decel + a_x, observable runs: dry mean {:+.2} % ({}), cobblestone mean {:+.2} % ({})",
+        mean(&dry),
+        dry.len(),
+        mean(&cob),
+        cob.len()
+    );
+    assert!(dry.len() >= 15 && cob.len() >= 15);
+    assert!(
+        mean(&cob).abs() <= 1.5,
+        "cobblestone mean {:+.2} %",
+        mean(&cob)
+    );
+    assert!(
+        (mean(&cob) - mean(&dry)).abs() <= 1.0,
+        "cobblestone {:+.2} % against dry {:+.2} %",
+        mean(&cob),
+        mean(&dry)
+    );
+    assert!(
+        rms(&cob) <= 3.0,
+        "cobblestone observable RMSE {:.2} %",
+        rms(&cob)
+    );
 }

@@ -77,6 +77,12 @@ pub struct Args {
     /// (m/s²).
     #[arg(long, value_name = "LO:HI", default_value = "1:3", value_parser = parse_range)]
     pub decel_range: (f64, f64),
+    /// With `--vehicle car`: the pedal transfer, drawn per run from LO:HI (s): the driver
+    /// lifts off the accelerator and the car coasts in gear this long before the brake
+    /// (`0:0`: the cruise goes straight into the brake, the drive force leaving at the brake
+    /// onset).
+    #[arg(long, value_name = "LO:HI", default_value = "0.3:0.8", value_parser = parse_transfer)]
+    pub pedal_transfer: (f64, f64),
     /// The simulated road's coefficient set (the filter always assumes `table1`, the paper's):
     /// `kiencke` (Burckhardt's full-precision values, Kiencke & Nielsen 2000) or
     /// `magic-formula` (Burckhardt fits to MathWorks' typical Magic Formula road coefficients;
@@ -211,6 +217,7 @@ pub fn run(a: &Args) -> Result<()> {
                 coefficients: a.coefficients,
                 toward: a.between,
                 decel_range: a.decel_range,
+                pedal_transfer: a.pedal_transfer,
                 ..draw_run(&mut rng, surface, &vehicle, &sensors, gain_factor, filter)
             };
             results.push(run_with(plant.as_ref(), filters.as_ref(), &spec)?);
@@ -247,6 +254,20 @@ fn parse_range(s: &str) -> std::result::Result<(f64, f64), String> {
         hi.trim().parse().map_err(|_| bad())?,
     );
     if !(lo > 0.0 && lo <= hi && hi <= 10.0) {
+        return Err(bad());
+    }
+    Ok((lo, hi))
+}
+
+/// `LO:HI` of `--pedal-transfer` (s, 0 ≤ LO ≤ HI ≤ 5).
+fn parse_transfer(s: &str) -> std::result::Result<(f64, f64), String> {
+    let bad = || format!("expected LO:HI in s with 0 ≤ LO ≤ HI ≤ 5 (e.g. 0.3:0.8), got {s:?}");
+    let (lo, hi) = s.split_once(':').ok_or_else(bad)?;
+    let (lo, hi): (f64, f64) = (
+        lo.trim().parse().map_err(|_| bad())?,
+        hi.trim().parse().map_err(|_| bad())?,
+    );
+    if !(lo >= 0.0 && lo <= hi && hi <= 5.0) {
         return Err(bad());
     }
     Ok((lo, hi))

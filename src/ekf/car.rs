@@ -97,6 +97,21 @@ pub struct CarConfig {
     pub q_v_ax_braking: f64,
     /// σ added to the offset c when a braking event starts (m/s²).
     pub c_sd_onset: f64,
+    /// A lift-off before the brake: the offset c fell by at least `lift_off_drop` (m/s²)
+    /// while not braking, within `lift_off_window_s` before the onset and at least
+    /// `lift_off_settle_s` before it. The drive force was then already gone at the onset
+    /// (the car coasted in gear), c has learnt the coast's level, and only
+    /// `c_sd_onset_coasting` is added to it: the force step of the brake then carries the
+    /// mass.
+    pub lift_off_drop: f64,
+    pub lift_off_window_s: f64,
+    pub lift_off_settle_s: f64,
+    pub c_sd_onset_coasting: f64,
+    /// Random walk of c while coasting after a lift-off ((m/s²)²/s; with a brake force
+    /// signal only: the coast's c is kept for the brake's force step, and without one there is
+    /// no mass to learn); a block whose a_x is more than 3σ off ends the coast (the driver is
+    /// back on a pedal), and so does a brake onset.
+    pub q_c_coast: f64,
     /// The mass learns only while the brake torque moves: up to this long (s) after the
     /// low-passed torque last left the range it has spanned in this braking event. In a
     /// steady hold the force does not change, the data carry no mass information beyond the
@@ -111,6 +126,13 @@ pub struct CarConfig {
     /// σ ≈ 0.1–0.3 m/s² and a drive-to-brake transition can tilt it. On deep slip e goes
     /// back to its value at the onset (the wheels sliding into it have tilted it).
     pub e_while_braking: bool,
+    /// The wheels' inertia term from the wheels' own mean speed, block to block, instead of
+    /// the body's deceleration a_x − e: a wheel reads v·(1 − s), so it decelerates by
+    /// v̇·(1 − s) − v·ṡ, and on a soft tyre (cobblestone: slip 2–4 % at 0.2–0.3 g) the
+    /// slip's growth in a brake ramp takes 50–120 N of the brake force into the wheels'
+    /// spin-down. Left out, the ramp's blocks read as less deceleration per force than the
+    /// hold's and the mass came out 2.7 % low on cobblestone (decel, observable runs).
+    pub inertia_from_wheels: bool,
 }
 
 impl Default for CarConfig {
@@ -140,9 +162,15 @@ impl Default for CarConfig {
             q_v_ax: 1e-3,
             q_v_ax_braking: 1e-4,
             c_sd_onset: 0.5,
+            lift_off_drop: 0.15,
+            lift_off_window_s: 3.0,
+            lift_off_settle_s: 0.15,
+            c_sd_onset_coasting: 0.0,
+            q_c_coast: 0.01,
             steady_s: 1.0,
             release_s: 0.3,
             e_while_braking: true,
+            inertia_from_wheels: true,
         }
     }
 }
@@ -173,6 +201,10 @@ struct Block {
     f: f64,
     /// The mass was open for every sample of the block.
     open: bool,
+    /// Σ r·ω over the wheel samples within the block, their count and Σ of their variance.
+    u: f64,
+    nu: usize,
+    u_var: f64,
 }
 
 /// The whole-car EKF behind [`Estimator`].
@@ -237,6 +269,16 @@ pub struct CarFilter {
     tb_t: f64,
     /// The offset e and its σ at the brake onset: the dead reckoning v_dr runs on it.
     e_onset: (f64, f64),
+    /// The offset c after each accelerometer block while not braking (time, c), the last
+    /// `lift_off_window_s`: a lift-off before the brake onset shows as a drop in it.
+    c_hist: std::collections::VecDeque<(f64, f64)>,
+    /// Braking events that started from a coast (a lift-off seen), of all events.
+    coast_onsets: (usize, usize),
+    /// A lift-off was seen (with a brake force signal) and no block has disagreed since: c
+    /// walks at `q_c_coast`.
+    coasting: bool,
+    /// The last applied block's mid time and its wheels' mean speed r·ω̄ (m/s).
+    u_prev: Option<(f64, f64)>,
 }
 
 impl CarFilter {
@@ -288,6 +330,10 @@ impl CarFilter {
             t_moved: f64::NEG_INFINITY,
             tb_t: f64::NEG_INFINITY,
             e_onset: (0.0, 0.0),
+            c_hist: std::collections::VecDeque::new(),
+            coast_onsets: (0, 0),
+            coasting: false,
+            u_prev: None,
         };
         f.reset_state(0.0);
         f
@@ -326,10 +372,18 @@ impl CarFilter {
         self.tb > self.cfg.brake_threshold_nm
     }
 
+    /// Braking for the mass: in a braking event and the torque or its low-passed value above
+    /// the threshold. A gentle hold's torque sample crosses the threshold with its noise; a
+    /// mass open only on the samples above it would select the blocks whose force reads
+    /// high (the mass then walked up by 20–50 % in gentle holds on snow).
+    fn braking_steadily(&self) -> bool {
+        self.was_braking && (self.braking() || self.tb_lp > self.cfg.brake_threshold_nm)
+    }
+
     /// Whether the mass may learn now: braking with a force signal, rolling above the gate,
     /// no wheel locking in this braking event.
     fn mass_open(&self) -> bool {
-        self.braking()
+        self.braking_steadily()
             && !self.standstill
             && self.x[V] > self.cfg.v_gate
             && self.t > self.locking_until
@@ -416,6 +470,8 @@ impl CarFilter {
             let phi = Mat4::identity() + a * h;
             let q_c = if self.mass_open() {
                 self.cfg.q_c_braking
+            } else if self.coasting && !self.was_braking {
+                self.cfg.q_c_coast
             } else {
                 self.cfg.q_c_free
             };
@@ -522,6 +578,11 @@ impl CarFilter {
         wt.value = omega;
         let q = wt.quantum * self.r;
         let z = self.r * omega.max(0.0);
+        if self.block.n > 0 {
+            self.block.u += z;
+            self.block.nu += 1;
+            self.block.u_var += q * q / 12.0 + self.cfg.wheel_speed_sd.powi(2);
+        }
         if !self.initialised {
             self.reset_state(z);
             self.t = t;
@@ -756,19 +817,44 @@ impl CarFilter {
         }
         let n = b.n as f64;
         let ax = b.ax / n;
-        // The wheels' inertia at the body's deceleration v̇ = a_x − e (the wheels roll: a
-        // wheel decelerating faster is in deep slip, and its block is dropped). Their own
-        // speeds' differences would put their noise into the regressor.
-        let inertia = self.j_tot / self.r.powi(2) * (ax - self.x[E]);
-        let f = b.f / n + inertia;
+        let f_known = b.f / n;
+        let t_mid = 0.5 * (b.t0 + b.t1);
+        // The wheels' inertia: from their own mean speed's change since the last block (their
+        // slip's growth included; the noise of the wheel means, ≈ 20–40 N, added to the
+        // force's variance and to the errors-in-variables term), else at the body's
+        // deceleration v̇ = a_x − e. A wheel sliding into a lock latches deep slip, and its
+        // blocks are dropped.
+        let mut wheel_vdot = ax - self.x[E];
+        let mut inertia_var = 0.0;
+        if b.nu > 0 {
+            let u = b.u / b.nu as f64;
+            let var_u = b.u_var / (b.nu as f64).powi(2);
+            if self.cfg.inertia_from_wheels
+                && let Some((tp, up)) = self.u_prev
+                && t_mid - tp > 1e-3
+                && t_mid - tp < 0.2
+            {
+                let dt = t_mid - tp;
+                wheel_vdot = (u - up) / dt;
+                inertia_var = 2.0 * var_u / (dt * dt);
+            }
+            self.u_prev = Some((t_mid, u));
+        } else {
+            self.u_prev = None;
+        }
+        let jr = self.j_tot / self.r.powi(2);
+        let inertia = jr * wheel_vdot;
+        inertia_var *= jr * jr;
+        let f = f_known + inertia;
         let w = self.x[W];
         let h = -w * f + self.x[C];
         let hr = Vec4::from_column_slice(&[0.0, -f, 1.0, 0.0, 0.0]);
         let r = self.cfg.ax_sd.powi(2) / n
             + (w * self.cfg.brake_sd_nm / self.r).powi(2) / n
+            + w * w * inertia_var
             + (self.cfg.force_error * w * f).powi(2) / n;
         let mass = b.open && self.mass_open();
-        let sf2 = (self.cfg.brake_sd_nm / self.r).powi(2) / n;
+        let sf2 = (self.cfg.brake_sd_nm / self.r).powi(2) / n + inertia_var;
         let s_pred = hr.dot(&(self.p * hr)) + r;
         if let Some(nis) = self.update_gated(ax, h, hr, r, mass) {
             self.push_nis(nis);
@@ -776,6 +862,37 @@ impl CarFilter {
                 self.compensate_eiv(sf2 / s_pred);
             }
         }
+        if !self.was_braking {
+            let nu = ax - h;
+            if self.coasting && nu * nu > 9.0 * s_pred {
+                self.coasting = false;
+            } else if !self.coasting && self.evidence.brake_samples > 0 && self.lifted_off(b.t1) {
+                self.coasting = true;
+            }
+        }
+        if !self.was_braking {
+            self.c_hist.push_back((b.t1, self.x[C]));
+            while self
+                .c_hist
+                .front()
+                .is_some_and(|&(t, _)| b.t1 - t > self.cfg.lift_off_window_s)
+            {
+                self.c_hist.pop_front();
+            }
+        }
+    }
+
+    /// Whether the driver lifted off the accelerator before this brake onset at `t`: the
+    /// offset c was higher by `lift_off_drop` within the window, the last time at least
+    /// `lift_off_settle_s` ago (c has learnt the coast's level since).
+    fn lifted_off(&self, t: f64) -> bool {
+        let c = self.x[C];
+        self.c_hist
+            .iter()
+            .rev()
+            .filter(|&&(tc, _)| t - tc <= self.cfg.lift_off_window_s)
+            .find(|&&(_, ch)| ch >= c + self.cfg.lift_off_drop)
+            .is_some_and(|&(tc, _)| t - tc >= self.cfg.lift_off_settle_s)
     }
 
     /// Bias compensation of the regression (errors in variables): the regressor −F̄ carries
@@ -795,6 +912,12 @@ impl CarFilter {
             self.x[W] = self.x[W].max(self.w0 * 0.05);
             self.p = 0.5 * (p + p.transpose());
         }
+    }
+
+    /// Braking events that started from a coast (a lift-off seen before the onset, the
+    /// offset c not re-opened), and all braking events.
+    pub fn onsets_from_coast(&self) -> (usize, usize) {
+        self.coast_onsets
     }
 
     /// The mass and its σ from the filter alone (without the calibration terms).
@@ -949,9 +1072,21 @@ impl Estimator for CarFilter {
                 if onset {
                     // A braking event starts: the drive force before it (an automatic
                     // gearbox's creep, the engine) is gone, so the offset c is re-learnt
-                    // with the mass from how force and a_x change together.
+                    // with the mass from how force and a_x change together, unless the
+                    // driver had lifted off before (c fell then, and has learnt the coast).
                     self.flush_block();
-                    self.p[(C, C)] += self.cfg.c_sd_onset.powi(2);
+                    let coasting = self.lifted_off(m.t);
+                    self.coasting = false;
+                    self.coast_onsets.1 += 1;
+                    if coasting {
+                        self.coast_onsets.0 += 1;
+                    }
+                    let sd = if coasting {
+                        self.cfg.c_sd_onset_coasting
+                    } else {
+                        self.cfg.c_sd_onset
+                    };
+                    self.p[(C, C)] += sd * sd;
                     self.v_dr = (self.have_accel && !self.standstill).then_some(self.x[V]);
                     self.e_onset = (self.x[E], self.p[(E, E)].max(0.0).sqrt());
                     self.t_brake0 = m.t;

@@ -1,6 +1,7 @@
 //! The two-axle car plant ([`crate::sim::car`]) for the harness: the run's road, mass,
-//! grade and braking regime on a car's parameters; the four wheel speeds, the total brake
-//! torque, a_x and v_ref as measurements.
+//! grade and braking regime on a car's parameters, the cruise and the pedal transfer's coast
+//! before the brake; the four wheel speeds, the total brake torque, a_x and v_ref as
+//! measurements.
 
 use super::quarter::Plain;
 use super::{Braking, FilterFactory, Plant, RunSpec, ValidatedFilter};
@@ -94,6 +95,13 @@ impl CarPlant {
             })
             .collect();
         let mut cfg = CarConfig::braking(25.0, onset, cmd, duration);
+        // The pedal transfer: accelerator released, the car coasts in gear, then the brake.
+        if draws.coast_s > 0.0 {
+            cfg.phases.insert(
+                1,
+                car::Phase::new(car::PhaseKind::Coast).for_s(draws.coast_s),
+            );
+        }
         cfg.road = car::Road {
             curve_left: curve,
             curve_right: curve,
@@ -114,7 +122,8 @@ impl Plant for CarPlant {
         on_truth: &mut dyn FnMut(&TruthRow),
     ) -> Result<f64> {
         let (cfg, params) = self.config(spec)?;
-        let onset = spec.brake_onset_s.unwrap_or(0.2);
+        // The brake onset: the cruise, then the pedal transfer's coast.
+        let onset = spec.brake_onset_s.unwrap_or(0.2) + spec.regime_draws().coast_s.max(0.0);
         // The filter reads the torque signal as calibrated: the plant brakes gain_factor
         // harder than the signal says.
         let signal_scale = 1.0 / spec.gain_factor;

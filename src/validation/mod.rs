@@ -188,6 +188,11 @@ pub struct RunSpec {
     pub grade: Option<f64>,
     /// The range the deceleration request of [`Braking::Decel`] is drawn from (m/s²).
     pub decel_range: (f64, f64),
+    /// The range the two-axle car's pedal transfer is drawn from (s): the driver lifts off
+    /// the accelerator and coasts this long (engine drag, no drive) before the brake
+    /// ([`PEDAL_TRANSFER_RANGE`]; `(0, 0)`: cruise straight into the brake). The quarter
+    /// car has no drive and ignores it.
+    pub pedal_transfer: (f64, f64),
 }
 
 /// The deceleration request levels of [`Braking::Decel`] (m/s²).
@@ -197,6 +202,11 @@ pub const DECEL_RANGE: (f64, f64) = (1.0, 3.0);
 pub const DECEL_MAX_OF_PEAK: f64 = 0.7;
 /// How long a [`Braking::Decel`] request is held (s).
 pub const DECEL_HOLD_S: f64 = 3.0;
+
+/// The two-axle car's pedal transfer, accelerator released to brake applied (s): a driver's
+/// foot moves between the pedals in 0.2–1 s, so the car coasts in gear before every brake
+/// onset of the protocol.
+pub const PEDAL_TRANSFER_RANGE: (f64, f64) = (0.3, 0.8);
 
 /// The grade the two-axle car's runs are drawn from (±6 %).
 pub const GRADE_RANGE: f64 = 0.06;
@@ -235,17 +245,21 @@ impl RunSpec {
     /// the protocol's draws, and the slip-controlled runs, stay as they were): the hold
     /// fraction of ramp-hold braking (15–50 % of the peak friction), the deceleration request
     /// of decel braking (m/s², uniform on `decel_range`), the grade (uniform on
-    /// ±[`GRADE_RANGE`]).
+    /// ±[`GRADE_RANGE`]), the pedal transfer (s, uniform on `pedal_transfer`; drawn last, so
+    /// the draws before it are those of the runs without it).
     pub fn regime_draws(&self) -> RegimeDraws {
         let decel = self.decel_range;
         let mut rng = Rng::new(self.seed ^ 0x5eed_4a11);
         let hold_fraction = 0.15 + 0.35 * rng.uniform();
         let decel_mps2 = decel.0 + (decel.1 - decel.0) * rng.uniform();
         let drawn = GRADE_RANGE * (2.0 * rng.uniform() - 1.0);
+        let (lo, hi) = self.pedal_transfer;
+        let coast_s = lo + (hi - lo) * rng.uniform();
         RegimeDraws {
             hold_fraction,
             decel_mps2,
             grade: self.grade.unwrap_or(drawn),
+            coast_s,
         }
     }
 }
@@ -256,6 +270,8 @@ pub struct RegimeDraws {
     pub hold_fraction: f64,
     pub decel_mps2: f64,
     pub grade: f64,
+    /// The two-axle car's coast between accelerator and brake (s).
+    pub coast_s: f64,
 }
 
 impl RunSpec {
@@ -279,6 +295,7 @@ impl RunSpec {
             toward: None,
             grade: None,
             decel_range: DECEL_RANGE,
+            pedal_transfer: PEDAL_TRANSFER_RANGE,
         }
     }
 }
@@ -313,5 +330,6 @@ pub fn draw_run(
         toward: None,
         grade: None,
         decel_range: DECEL_RANGE,
+        pedal_transfer: PEDAL_TRANSFER_RANGE,
     }
 }
