@@ -69,6 +69,55 @@ fn a_locked_wheel_does_not_move_the_mass_learnt_in_the_ramp() {
 }
 
 #[test]
+fn a_lock_on_a_road_no_class_fits_weighs_the_car_by_the_force_balance() {
+    use canekf::surface::CoefficientSet;
+    // A ramp to lock on roads whose curve is no Table 1 class: Magic Formula snow (peak 0.30
+    // at slip 0.37 against Table 1's 0.19 at 0.06) and cobblestone 30 % of the way toward
+    // dry. The bank learnt the mass and speed along the wrong curves (50-run mass / v RMSE
+    // 34.87 % / 2.110 m/s and 2.19 % / 0.854 m/s before); the curve-free force balance of
+    // the ramp (`Bank::force_balance`) now replaces them where the curves stop fitting.
+    for (surface, set, toward) in [
+        (Surface::Snow, CoefficientSet::MagicFormula, None),
+        (
+            Surface::Cobblestone,
+            CoefficientSet::Table1,
+            Some((Surface::DryAsphalt, 0.3)),
+        ),
+    ] {
+        let vehicle = Vehicle::default();
+        let mut rng = canekf::sim::rng::Rng::new(1);
+        let results: Vec<RunResult> = (0..4)
+            .map(|_| {
+                let mut spec = draw_bank(&mut rng, surface, &vehicle, &with_ax());
+                spec.braking = Braking::Lock;
+                spec.coefficients = set;
+                spec.toward = toward;
+                run_one(&spec, &vehicle).expect("valid run")
+            })
+            .collect();
+        let m = metrics(surface, &results);
+        assert_eq!(m.nan_runs, 0, "{surface} {set:?}");
+        assert_eq!(m.locked_runs, results.len(), "{surface}: every run locks");
+        assert!(
+            m.mass_rmse_pct[3] <= 2.0,
+            "{surface} {set:?} {toward:?}: mass {:?}",
+            m.mass_rmse_pct
+        );
+        assert!(
+            m.v_rmse <= 0.1,
+            "{surface} {set:?} {toward:?}: v {}",
+            m.v_rmse
+        );
+        let moved = m.mass_move_locked_pct.expect("locked runs");
+        assert!(
+            moved <= 0.1,
+            "{surface}: mass moved {moved} % after the lock"
+        );
+        assert!(m.mass_cover_3sigma >= 0.75, "{surface}: {m:?}");
+    }
+}
+
+#[test]
 fn gentle_braking_claims_no_wrong_road_class() {
     // Far below every curve's peak the wheel cannot tell the classes apart: a class claimed
     // at p ≥ 0.9 there must still be right (ramp-hold claimed a wrong class in 4–22 % of

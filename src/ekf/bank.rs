@@ -381,6 +381,11 @@ pub struct Bank<const N: usize, Q> {
     /// The braking event's measured deceleration (a_x) against every class's curve shape
     /// ([`Bank::shape_separates`]).
     shape_ax: ShapeFit,
+    /// Wheel inertia J (kg·m²) and the event's curve-free force balance ([`ForceBalance`]).
+    j: f64,
+    fb: ForceBalance,
+    /// The last wheel-speed sample was beyond every class's NIS gate.
+    unexplained: bool,
 }
 
 /// Index of the largest value (the first of equals).
@@ -427,6 +432,95 @@ impl ShapeFit {
             (c, (self.yy - c * self.yf[k]).max(0.0))
         })
     }
+}
+
+/// The running integral of one sampled signal (trapezoid between samples), readable at any
+/// instant by extrapolating the last interval's slope, with Σ Δt² for the variance of the
+/// integral of its white noise (σ²·Σ Δt²).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Integral {
+    t: f64,
+    value: f64,
+    slope: f64,
+    total: f64,
+    dt2: f64,
+}
+
+impl Default for Integral {
+    fn default() -> Self {
+        Integral {
+            t: f64::NAN,
+            value: 0.0,
+            slope: 0.0,
+            total: 0.0,
+            dt2: 0.0,
+        }
+    }
+}
+
+impl Integral {
+    fn add(&mut self, t: f64, v: f64) {
+        if !v.is_finite() {
+            return;
+        }
+        let dt = t - self.t;
+        if dt > 0.0 && dt <= FB_MAX_DT {
+            self.total += 0.5 * (self.value + v) * dt;
+            self.slope = (v - self.value) / dt;
+            self.dt2 += dt * dt;
+        } else if !(dt <= 0.0) {
+            // The first sample, or after a gap: no interval to integrate.
+            self.slope = 0.0;
+        }
+        self.t = t;
+        self.value = v;
+    }
+
+    /// (∫ up to `t`, Σ Δt² up to `t`), or `None` without a recent sample.
+    fn at(&self, t: f64) -> Option<(f64, f64)> {
+        let dt = t - self.t;
+        (dt.abs() <= FB_MAX_DT).then(|| {
+            (
+                self.total + dt * (self.value + 0.5 * self.slope * dt),
+                self.dt2 + dt * dt.abs(),
+            )
+        })
+    }
+}
+
+/// At a wheel lock, the bank's mass or speed further than this many σ from the force
+/// balance's replaces them ([`Bank::lock_from_force_balance`]).
+const FB_GATE_SIGMA: f64 = 2.0;
+
+/// Longest sample interval (s) a [`Integral`] integrates across.
+const FB_MAX_DT: f64 = 0.1;
+
+/// The force balance of a braking event, curve-free (docs/ESTIMATOR.md, "Regimes and roads"):
+/// from the last free-rolling wheel-speed sample (t₀, ω₀, v₀, b̂_a) to the last sample before
+/// the wheel locks, the wheel equation integrates to J·Δω + ∫T_b dt = r·m·∫a dt with the
+/// deceleration a = b̂_a − a_x measured, whatever the tyre curve; and v = v₀ − ∫a dt.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct ForceBalance {
+    torque: Integral,
+    accel: Integral,
+    /// The free-rolling start: t₀, ω̂₀ and its variance, v̂₀ and its variance, b̂_a and its
+    /// variance, ∫T_b and ∫a_x (with their Σ Δt²) at t₀.
+    start: Option<FbStart>,
+    /// The last braking sample with the wheel rolling: t, ω measured, ∫T_b, ∫a_x (with Σ Δt²).
+    last: Option<(f64, f64, (f64, f64), (f64, f64))>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct FbStart {
+    t: f64,
+    omega: f64,
+    omega_var: f64,
+    v: f64,
+    v_var: f64,
+    bias: f64,
+    bias_var: f64,
+    torque: (f64, f64),
+    accel: (f64, f64),
 }
 
 impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
@@ -487,6 +581,9 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             seen_accel: false,
             torque_innov: std::collections::VecDeque::new(),
             shape_ax: ShapeFit::default(),
+            j: vehicle.wheel_inertia_kg_m2,
+            fb: ForceBalance::default(),
+            unexplained: false,
         }
     }
 
@@ -770,6 +867,125 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         let cfg = &self.cfg;
         let rest = 0.5_f64.max(3.0 * cfg.omega_sd * self.r);
         !self.standstill && z * self.r < rest && v_mix >= cfg.v_gate
+    }
+
+    /// Note the force balance's free-rolling start (not braking: every wheel-speed sample
+    /// restarts it) or its last rolling braking sample ([`ForceBalance`]).
+    fn force_balance_sample(&mut self, t: f64, z: f64) {
+        let (torque, accel) = (self.fb.torque.at(t), self.fb.accel.at(t));
+        if !self.braking() || self.standstill {
+            let mb = &self.members[self.map];
+            let (y, p) = Q::to_physical(&mb.ekf.x, &mb.ekf.p);
+            self.fb.last = None;
+            self.fb.start = match (torque, accel) {
+                (Some(torque), Some(accel)) if !self.standstill => Some(FbStart {
+                    t,
+                    omega: y[Q::W],
+                    omega_var: p[(Q::W, Q::W)],
+                    v: y[Q::V],
+                    v_var: p[(Q::V, Q::V)],
+                    bias: y[Q::B],
+                    bias_var: p[(Q::B, Q::B)],
+                    torque,
+                    accel,
+                }),
+                _ => None,
+            };
+        } else if !self.wheel_locked {
+            self.fb.last = match (torque, accel) {
+                (Some(torque), Some(accel)) => Some((t, z, torque, accel)),
+                _ => None,
+            };
+        }
+    }
+
+    /// The force balance from the free-rolling start to the last rolling sample: the mass
+    /// and its variance, and the speed at `t` and its variance (`None` without a start, a
+    /// rolling braking sample, or with less than 0.05 m/s of measured deceleration).
+    fn force_balance(&self, t: f64) -> Option<(f64, f64, f64, f64)> {
+        let cfg = &self.cfg;
+        let st = self.fb.start?;
+        let (tl, zl, (it, it2), (ia, ia2)) = self.fb.last?;
+        let d = tl - st.t;
+        if d <= 0.0 {
+            return None;
+        }
+        let y = self.j * (zl - st.omega) + (it - st.torque.0);
+        let y_var = self.j.powi(2) * (cfg.omega_sd.powi(2) + st.omega_var)
+            + cfg.tb_sd.powi(2) * (it2 - st.torque.1);
+        let a = st.bias * d - (ia - st.accel.0);
+        let a_var = cfg.ax_sd.powi(2) * (ia2 - st.accel.1) + st.bias_var * d * d;
+        if !(a > 0.05 && y > 0.0) {
+            return None;
+        }
+        let m = y / (self.r * a);
+        let m_var = (y_var + (self.r * m).powi(2) * a_var) / (self.r * a).powi(2);
+        let (iat, iat2) = self.fb.accel.at(t)?;
+        let dv = t - st.t;
+        let v = st.v - (st.bias * dv - (iat - st.accel.0));
+        let v_var = st.v_var + cfg.ax_sd.powi(2) * (iat2 - st.accel.1) + st.bias_var * dv * dv;
+        (m.is_finite() && v.is_finite()).then_some((m, m_var, v.max(0.0), v_var))
+    }
+
+    /// At a wheel lock with a_x: the ramp's force balance ([`Self::force_balance`]) gives the
+    /// mass and the speed whatever the tyre curve. Where the bank's reported mass or speed
+    /// lies beyond [`FB_GATE_SIGMA`] of the force balance's σ from it, or is less precise
+    /// than it (the class mixture spread over classes that disagree), the class curves did
+    /// not fit the ramp (a road none of them is: another tyre, friction between the classes)
+    /// and what the bank learnt along them is not the car: every class takes the force
+    /// balance's mass and speed, with their variances, and the wheel at rest (its
+    /// measurement, which a class still rolling would reject at its NIS gate). Otherwise the
+    /// bank's own estimate, the more precise where its curve fits, is kept (on the Table 1
+    /// roads it always is: their figures are unchanged to the printed digit).
+    fn lock_from_force_balance(&mut self, t: f64) {
+        let Some((m, m_var, v, v_var)) = self.force_balance(t) else {
+            return;
+        };
+        let (x, p) = self.reported();
+        // Without the brake-calibration consider term: a gain error moves both alike.
+        let bank_m_var = (p[(3, 3)] - (x[3] * self.cfg.brake_gain_sd).powi(2)).max(0.0);
+        let gate = FB_GATE_SIGMA.powi(2);
+        let fits = (x[3] - m).powi(2) <= gate * m_var
+            && (x[1] - v).powi(2) <= gate * v_var
+            && bank_m_var <= m_var
+            && p[(1, 1)] <= v_var;
+        if fits {
+            return;
+        }
+        self.replace_by_force_balance((m, m_var, v, v_var), 0.0);
+    }
+
+    /// Every class no longer explains the rolling wheel (its ω beyond every class's NIS
+    /// gate while braking): the curves have stopped fitting, so the force balance's mass and
+    /// speed replace the bank's, with the wheel at its measurement `z`.
+    fn take_force_balance(&mut self, t: f64, z: f64) {
+        if let Some(fb) = self.force_balance(t) {
+            self.replace_by_force_balance(fb, z.max(0.0));
+        }
+    }
+
+    /// Every class takes the force balance's mass and speed (with their variances) and the
+    /// wheel speed `omega` (with the measurement's variance), uncorrelated with the rest.
+    fn replace_by_force_balance(&mut self, (m, m_var, v, v_var): (f64, f64, f64, f64), omega: f64) {
+        let r_w = self.cfg.omega_sd.powi(2);
+        let eig_floor = self.cfg.core.eig_floor;
+        self.break_all();
+        for mb in self.members.iter_mut() {
+            let (mut y, mut c) = Q::to_physical(&mb.ekf.x, &mb.ekf.p);
+            y[Q::W] = omega;
+            y[Q::V] = v;
+            y[Q::KAPPA] = m;
+            for (k, var) in [(Q::W, r_w), (Q::V, v_var), (Q::KAPPA, m_var)] {
+                for i in 0..N {
+                    c[(i, k)] = 0.0;
+                    c[(k, i)] = 0.0;
+                }
+                c[(k, k)] = var;
+            }
+            let (xi, pi) = Q::from_physical(&y, &c);
+            mb.ekf.x = xi;
+            mb.ekf.p = floor_eigen(&pi, &mb.model.scales(), eig_floor);
+        }
     }
 
     /// At a wheel lock: the friction is now the tyre's sliding friction, which each class's
@@ -1195,7 +1411,17 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         // Class likelihood with the innovation variance pooled over the classes: only the
         // classes' different *predictions* are evidence, not their different confidence
         // (a stiffer wheel model would otherwise win on noise alone; docs/ESTIMATOR.md).
-        if !self.standstill {
+        // A measurement no class explains (every class's NIS beyond the core's gate: past
+        // every curve's peak on a road none of them is, the wheel spinning down to a lock)
+        // is no evidence for one class against another: with the likelihood clipped the
+        // probabilities would only thrash between classes that are all wrong.
+        let explained = outs
+            .iter()
+            .any(|o| o.is_some_and(|(nu, s)| s > 0.0 && nu * nu <= cfg.core.nis_gate * s));
+        if kind == MeasKind::WheelSpeed {
+            self.unexplained = !explained;
+        }
+        if !self.standstill && explained {
             // Evidence weight: full while the brake torque moves (the classes differ in their
             // transient response), `quiet_weight` in steady braking, where the classes
             // explain the data equally well and only the noise models differ.
@@ -1391,6 +1617,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         let was_locked = self.wheel_locked;
         self.wheel_locked = self.lock_gate(z, v_mix);
         if self.wheel_locked && !was_locked && self.seen_accel {
+            self.lock_from_force_balance(t);
             self.open_sliding_scale();
         }
         let nis = if self.standstill {
@@ -1398,6 +1625,14 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         } else {
             self.update_all(MeasKind::WheelSpeed, z, cfg.omega_sd.powi(2))
         };
+        if self.unexplained
+            && self.braking()
+            && !self.standstill
+            && !self.wheel_locked
+            && self.seen_accel
+        {
+            self.take_force_balance(t, z);
+        }
         if !self.standstill
             && !self.braking()
             && nis > cfg.drive_nis
@@ -1409,6 +1644,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         }
         self.update_map();
         self.update_identification();
+        self.force_balance_sample(t, z);
         // Consistency is judged on braking samples: while coasting or driving the filter
         // follows ω loosely on purpose (q_omega_drive) and its NIS is small by design.
         if self.braking() && !self.standstill {
@@ -1718,6 +1954,7 @@ impl<const N: usize, Q: ClassModel<N>> Estimator for Bank<N, Q> {
                 if self.t_tb.is_finite() && dt_t > 0.0 {
                     self.adapt_torque_noise(tb, dt_t);
                 }
+                self.fb.torque.add(m.t, m.value);
                 self.tb_prev = self.tb;
                 self.t_tb = m.t;
                 self.tb = tb;
@@ -1760,6 +1997,7 @@ impl<const N: usize, Q: ClassModel<N>> Estimator for Bank<N, Q> {
             }
             MeasKind::Accel => {
                 self.seen_accel = true;
+                self.fb.accel.add(m.t, m.value);
                 if self.initialised {
                     self.predict_to(m.t);
                     if !self.stale {
