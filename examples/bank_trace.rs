@@ -87,7 +87,7 @@ fn main() {
             &mut |m| {
                 if let Some(e) = f.step(m) {
                     n += 1;
-                    if n % every != 0 {
+                    if !n.is_multiple_of(every) {
                         return;
                     }
                     let p = f.probabilities();

@@ -384,8 +384,8 @@ pub struct Bank<const N: usize, Q> {
     /// Wheel inertia J (kg·m²) and the event's curve-free force balance ([`ForceBalance`]).
     j: f64,
     fb: ForceBalance,
-    /// The last wheel-speed sample was beyond every class's NIS gate.
-    unexplained: bool,
+    /// Wheel-speed samples in a row beyond every class's NIS gate.
+    unexplained: usize,
 }
 
 /// Index of the largest value (the first of equals).
@@ -468,7 +468,7 @@ impl Integral {
             self.total += 0.5 * (self.value + v) * dt;
             self.slope = (v - self.value) / dt;
             self.dt2 += dt * dt;
-        } else if !(dt <= 0.0) {
+        } else if dt > 0.0 || dt.is_nan() {
             // The first sample, or after a gap: no interval to integrate.
             self.slope = 0.0;
         }
@@ -492,6 +492,14 @@ impl Integral {
 /// balance's replaces them ([`Bank::lock_from_force_balance`]).
 const FB_GATE_SIGMA: f64 = 2.0;
 
+/// Wheel-speed samples in a row that no class explains before the force balance takes over
+/// ([`Bank::take_force_balance`]). 2 or 3 (so that one outlier would not) left the bank on
+/// its wrong curves through most of the spin-down to a lock: lock + a_x v RMSE on
+/// `cobblestone →dry 0.3` 0.052 → 0.331 / 0.461 m/s. An outlier beyond every class's gate
+/// costs the curve-free mass and speed in place of the bank's, and ω pinned to it for one
+/// sample (the next one, rejected in turn, pins it back).
+const FB_TAKE_SAMPLES: usize = 1;
+
 /// Longest sample interval (s) a [`Integral`] integrates across.
 const FB_MAX_DT: f64 = 0.1;
 
@@ -506,9 +514,12 @@ struct ForceBalance {
     /// The free-rolling start: t₀, ω̂₀ and its variance, v̂₀ and its variance, b̂_a and its
     /// variance, ∫T_b and ∫a_x (with their Σ Δt²) at t₀.
     start: Option<FbStart>,
-    /// The last braking sample with the wheel rolling: t, ω measured, ∫T_b, ∫a_x (with Σ Δt²).
-    last: Option<(f64, f64, (f64, f64), (f64, f64))>,
+    /// The last braking sample with the wheel rolling.
+    last: Option<FbPoint>,
 }
+
+/// A braking sample of the force balance: t, ω measured, ∫T_b and ∫a_x (each with Σ Δt²).
+type FbPoint = (f64, f64, (f64, f64), (f64, f64));
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct FbStart {
@@ -583,7 +594,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             shape_ax: ShapeFit::default(),
             j: vehicle.wheel_inertia_kg_m2,
             fb: ForceBalance::default(),
-            unexplained: false,
+            unexplained: 0,
         }
     }
 
@@ -956,12 +967,14 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
     }
 
     /// Every class no longer explains the rolling wheel (its ω beyond every class's NIS
-    /// gate while braking): the curves have stopped fitting, so the force balance's mass and
+    /// gate while braking, [`FB_TAKE_SAMPLES`] samples in a row): the curves have stopped
+    /// fitting, so the force balance's mass and
     /// speed replace the bank's, with the wheel at its measurement `z`.
     fn take_force_balance(&mut self, t: f64, z: f64) {
         if let Some(fb) = self.force_balance(t) {
             self.replace_by_force_balance(fb, z.max(0.0));
         }
+        self.unexplained = 0;
     }
 
     /// Every class takes the force balance's mass and speed (with their variances) and the
@@ -1419,7 +1432,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             .iter()
             .any(|o| o.is_some_and(|(nu, s)| s > 0.0 && nu * nu <= cfg.core.nis_gate * s));
         if kind == MeasKind::WheelSpeed {
-            self.unexplained = !explained;
+            self.unexplained = if explained { 0 } else { self.unexplained + 1 };
         }
         if !self.standstill && explained {
             // Evidence weight: full while the brake torque moves (the classes differ in their
@@ -1625,7 +1638,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         } else {
             self.update_all(MeasKind::WheelSpeed, z, cfg.omega_sd.powi(2))
         };
-        if self.unexplained
+        if self.unexplained >= FB_TAKE_SAMPLES
             && self.braking()
             && !self.standstill
             && !self.wheel_locked
