@@ -104,3 +104,44 @@ fn runs_that_ended_confident_and_wrong_are_covered_or_flagged() {
         );
     }
 }
+
+#[test]
+fn a_mass_that_jumps_between_hypotheses_is_not_reported_converged() {
+    use canekf::surface::CoefficientSet;
+    // A ramp to lock without a_x on the Magic Formula dry road (no Table 1 class): past the
+    // peak the class probability passes in a sample or two from dry (≈ 345 ± 2 kg, truth
+    // 350) to cobblestone (≈ 1000 kg), the wheel locks and the NIS is small again. Before the
+    // jump rule every one of the 50 runs of `canekf validate --runs 50 --seed 1 --braking
+    // lock --coefficients magic-formula --surface dry-asphalt` ended 300 % off, beyond 3σ,
+    // with health "ok" (docs/ESTIMATOR.md, "Health").
+    let vehicle = Vehicle::default();
+    let mut rng = canekf::sim::rng::Rng::new(1);
+    let sensors = SimConfig::default_sensors();
+    let (mut over, mut silent) = (0, 0);
+    for index in 0..4 {
+        let mut spec = draw_bank(&mut rng, Surface::DryAsphalt, &vehicle, &sensors);
+        spec.braking = Braking::Lock;
+        spec.coefficients = CoefficientSet::MagicFormula;
+        let r = run_one(&spec, &vehicle).expect("valid run");
+        let last = r.rows.last().expect("rows");
+        let z = (last.est.mass - spec.mass_true).abs() / last.est.mass_sd;
+        eprintln!(
+            "run {index}: mass {:.1} ± {:.1} (truth {:.1}), healthy {}",
+            last.est.mass, last.est.mass_sd, spec.mass_true, last.est.healthy
+        );
+        assert!(last.est.mass.is_finite(), "run {index}");
+        if z > 3.0 {
+            over += 1;
+            silent += last.est.healthy as usize;
+        }
+    }
+    // Still wrong (the data without a_x cannot tell), but not confident.
+    assert!(
+        over >= 2,
+        "the runs no longer end wrong: rewrite this test ({over})"
+    );
+    assert!(
+        silent < over,
+        "{silent} of {over} runs wrong with health ok"
+    );
+}

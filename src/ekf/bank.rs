@@ -343,6 +343,20 @@ pub struct Bank<const N: usize, Q> {
     /// The estimate was moved to the stable branch in this stop ([`Self::flip_to_stable_branch`]):
     /// reported as not converged until the stop ends.
     flipped: bool,
+    /// The reported mass jumped in this stop: it moved, within [`JUMP_WINDOW`] wheel-speed
+    /// samples, by more than [`JUMP_SIGMA`] of its own σ then (`recent_mass`), a move the
+    /// filter's own model gives no chance (the mass is constant within a stop). Seen when the
+    /// class probability passes in a sample or two between hypotheses that both explain the
+    /// wheel speed with very different masses, e.g. past the peak on a road no class describes
+    /// without a_x: each class's σ is conditional on its class and says nothing about which
+    /// is right. Reported as not converged until the stop ends. Not within [`JUMP_QUIET_S`] of
+    /// a wheel-speed outlier (`outlier_t`): a sensor fault raises the flag itself and the NIS
+    /// monitor lowers it when the filter has re-converged (`tests/faults.rs`); nor across the
+    /// bank's own replacements of the mass (the force balance, the stable branch).
+    jumped: bool,
+    recent_mass: std::collections::VecDeque<(f64, f64)>,
+    /// Time of the last wheel-speed sample beyond the most probable class's NIS gate.
+    outlier_t: f64,
     stale: bool,
     smoothing: bool,
     marks: Vec<([usize; K], Estimate)>,
@@ -492,6 +506,14 @@ impl Integral {
 /// balance's replaces them ([`Bank::lock_from_force_balance`]).
 const FB_GATE_SIGMA: f64 = 2.0;
 
+/// How long after a wheel-speed outlier a jump of the mass is put down to the outlier rather
+/// than to hypotheses the data cannot both support (s).
+const JUMP_QUIET_S: f64 = 0.5;
+/// Wheel-speed samples over which the reported mass is compared with itself, and the move,
+/// in its σ then, that counts as a jump (`BankFilter::jumped`).
+const JUMP_WINDOW: usize = 10;
+const JUMP_SIGMA: f64 = 5.0;
+
 /// Wheel-speed samples in a row that no class explains before the force balance takes over
 /// ([`Bank::take_force_balance`]). 2 or 3 (so that one outlier would not) left the bank on
 /// its wrong curves through most of the spin-down to a lock: lock + a_x v RMSE on
@@ -573,6 +595,9 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             excited_until: f64::NEG_INFINITY,
             beyond_since: None,
             flipped: false,
+            jumped: false,
+            recent_mass: std::collections::VecDeque::with_capacity(JUMP_WINDOW + 1),
+            outlier_t: f64::NEG_INFINITY,
             stale: false,
             smoothing: false,
             marks: Vec::new(),
@@ -982,6 +1007,8 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
     fn replace_by_force_balance(&mut self, (m, m_var, v, v_var): (f64, f64, f64, f64), omega: f64) {
         let r_w = self.cfg.omega_sd.powi(2);
         let eig_floor = self.cfg.core.eig_floor;
+        // A replacement, not a jump (`jumped`).
+        self.recent_mass.clear();
         self.break_all();
         for mb in self.members.iter_mut() {
             let (mut y, mut c) = Q::to_physical(&mb.ekf.x, &mb.ekf.p);
@@ -1655,6 +1682,9 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             // (driven, accelerating): take the measured ω and free rolling.
             self.pin_free_rolling(z);
         }
+        if nis > cfg.core.nis_gate {
+            self.outlier_t = t;
+        }
         self.update_map();
         self.update_identification();
         self.force_balance_sample(t, z);
@@ -1690,10 +1720,32 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             self.beyond_since = None;
             self.flipped = true;
         }
-        let healthy = self.tally.monitor.consistent() && !implausible && !self.flipped;
-
+        if implausible {
+            self.recent_mass.clear();
+        }
+        let mut healthy = self.tally.monitor.consistent() && !implausible && !self.flipped;
+        let mut est = self.estimate(t, nis, healthy);
+        if self.braking() && !self.standstill && t - self.outlier_t > JUMP_QUIET_S {
+            if self
+                .recent_mass
+                .iter()
+                .any(|&(m, sd)| (est.mass - m).abs() > JUMP_SIGMA * sd)
+            {
+                self.jumped = true;
+            }
+            if self.recent_mass.len() == JUMP_WINDOW {
+                self.recent_mass.pop_front();
+            }
+            self.recent_mass.push_back((est.mass, est.mass_sd));
+        } else {
+            self.recent_mass.clear();
+        }
+        if self.jumped {
+            healthy = false;
+            est.healthy = false;
+        }
         self.tally.count(healthy);
-        let est = sanitize(self.estimate(t, nis, healthy), self.tally.last.as_ref());
+        let est = sanitize(est, self.tally.last.as_ref());
         self.track_event(&est);
         if self.smoothing {
             let mut mk = [0; K];
@@ -1930,6 +1982,8 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
                 // A new stop: the road may differ from the last one.
                 self.resync();
                 self.flipped = false;
+                self.jumped = false;
+                self.recent_mass.clear();
                 self.ident_class = None;
                 self.ident_count = [0; K];
                 self.locked_in_event = false;
