@@ -247,27 +247,36 @@ pub fn run(a: &Args) -> Result<()> {
 
 /// `LO:HI` of `--decel-range`: 0 < LO ≤ HI ≤ 10 m/s².
 fn parse_range(s: &str) -> std::result::Result<(f64, f64), String> {
-    let bad = || format!("expected LO:HI in m/s² with 0 < LO ≤ HI ≤ 10 (e.g. 0.5:4), got {s:?}");
-    let (lo, hi) = s.split_once(':').ok_or_else(bad)?;
-    let (lo, hi): (f64, f64) = (
-        lo.trim().parse().map_err(|_| bad())?,
-        hi.trim().parse().map_err(|_| bad())?,
-    );
-    if !(lo > 0.0 && lo <= hi && hi <= 10.0) {
-        return Err(bad());
-    }
-    Ok((lo, hi))
+    parse_lo_hi(
+        s,
+        "m/s² with 0 < LO ≤ HI ≤ 10 (e.g. 0.5:4)",
+        |lo, hi| lo > 0.0 && lo <= hi && hi <= 10.0,
+    )
 }
 
 /// `LO:HI` of `--pedal-transfer` (s, 0 ≤ LO ≤ HI ≤ 5).
 fn parse_transfer(s: &str) -> std::result::Result<(f64, f64), String> {
-    let bad = || format!("expected LO:HI in s with 0 ≤ LO ≤ HI ≤ 5 (e.g. 0.3:0.8), got {s:?}");
+    parse_lo_hi(
+        s,
+        "s with 0 ≤ LO ≤ HI ≤ 5 (e.g. 0.3:0.8)",
+        |lo, hi| lo >= 0.0 && lo <= hi && hi <= 5.0,
+    )
+}
+
+/// Two numbers `LO:HI` that satisfy `ok`; the error says what was expected (`expected`: the
+/// unit and the bounds).
+fn parse_lo_hi(
+    s: &str,
+    expected: &str,
+    ok: impl Fn(f64, f64) -> bool,
+) -> std::result::Result<(f64, f64), String> {
+    let bad = || format!("expected LO:HI in {expected}, got {s:?}");
     let (lo, hi) = s.split_once(':').ok_or_else(bad)?;
     let (lo, hi): (f64, f64) = (
         lo.trim().parse().map_err(|_| bad())?,
         hi.trim().parse().map_err(|_| bad())?,
     );
-    if !(lo >= 0.0 && lo <= hi && hi <= 5.0) {
+    if !ok(lo, hi) {
         return Err(bad());
     }
     Ok((lo, hi))

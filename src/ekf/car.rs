@@ -272,8 +272,6 @@ pub struct CarFilter {
     /// The offset c after each accelerometer block while not braking (time, c), the last
     /// `lift_off_window_s`: a lift-off before the brake onset shows as a drop in it.
     c_hist: std::collections::VecDeque<(f64, f64)>,
-    /// Braking events that started from a coast (a lift-off seen), of all events.
-    coast_onsets: (usize, usize),
     /// A lift-off was seen (with a brake force signal) and no block has disagreed since: c
     /// walks at `q_c_coast`.
     coasting: bool,
@@ -331,7 +329,6 @@ impl CarFilter {
             tb_t: f64::NEG_INFINITY,
             e_onset: (0.0, 0.0),
             c_hist: std::collections::VecDeque::new(),
-            coast_onsets: (0, 0),
             coasting: false,
             u_prev: None,
         };
@@ -869,8 +866,6 @@ impl CarFilter {
             } else if !self.coasting && self.evidence.brake_samples > 0 && self.lifted_off(b.t1) {
                 self.coasting = true;
             }
-        }
-        if !self.was_braking {
             self.c_hist.push_back((b.t1, self.x[C]));
             while self
                 .c_hist
@@ -912,12 +907,6 @@ impl CarFilter {
             self.x[W] = self.x[W].max(self.w0 * 0.05);
             self.p = 0.5 * (p + p.transpose());
         }
-    }
-
-    /// Braking events that started from a coast (a lift-off seen before the onset, the
-    /// offset c not re-opened), and all braking events.
-    pub fn onsets_from_coast(&self) -> (usize, usize) {
-        self.coast_onsets
     }
 
     /// The mass and its σ from the filter alone (without the calibration terms).
@@ -1077,10 +1066,6 @@ impl Estimator for CarFilter {
                     self.flush_block();
                     let coasting = self.lifted_off(m.t);
                     self.coasting = false;
-                    self.coast_onsets.1 += 1;
-                    if coasting {
-                        self.coast_onsets.0 += 1;
-                    }
                     let sd = if coasting {
                         self.cfg.c_sd_onset_coasting
                     } else {
