@@ -287,3 +287,39 @@ fn soft_tyres_spin_down_without_biasing_the_mass() {
         rms(&cob)
     );
 }
+
+#[test]
+fn a_lift_off_on_a_soft_tyre_does_not_tilt_the_grade() {
+    // Runs 3 and 6 of the seed-1 lock cobblestone protocol climb ≈ 5 %: the driven wheels
+    // slip 2–3 % under the drive force (κ·μ's model says 0.3 %), and at the lift-off they
+    // step down by ≈ 0.6 m/s while a_x does not. Read as a deceleration, the step tilted
+    // the offset e (grade + bias) to 1.36 m/s² against the truth's 0.48, and e at the brake
+    // onset was still 0.25–0.33 m/s² high: the speed dead-reckoned through the lock fell
+    // 0.26–0.36 m/s below the truth within a second. e is now held while c moves.
+    let c = CarVehicle::default();
+    let plant = CarPlant::new(c.sim_params());
+    let filters = CarFilters::new(&c);
+    let rs: Vec<RunResult> = [3, 6]
+        .iter()
+        .map(|&k| {
+            let spec = protocol_run(Surface::Cobblestone, Braking::Lock, k);
+            run_with(&plant, &filters, &spec).expect("a run")
+        })
+        .collect();
+    for r in &rs {
+        // The locked slide (every wheel stopped, the car above 3 m/s): v from a_x − e alone.
+        let slide: Vec<f64> = r
+            .rows
+            .iter()
+            .filter(|x| x.truth.omega == 0.0 && x.truth.v > 3.0)
+            .map(|x| x.est.v - x.truth.v)
+            .collect();
+        let worst = slide.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
+        println!(
+            "FIGURE lock cobblestone uphill: slide {} rows, v error max {worst:.3} m/s",
+            slide.len()
+        );
+        assert!(slide.len() > 50, "{} locked rows", slide.len());
+        assert!(worst <= 0.2, "v error in the slide up to {worst:.3} m/s");
+    }
+}

@@ -133,6 +133,15 @@ pub struct CarConfig {
     /// spin-down. Left out, the ramp's blocks read as less deceleration per force than the
     /// hold's and the mass came out 2.7 % low on cobblestone (decel, observable runs).
     pub inertia_from_wheels: bool,
+    /// A pedal change while not braking: the offset c moved by more than `pedal_step`
+    /// (m/s²) within `pedal_window_s`. The drive force changed, and with it the driven
+    /// wheels' slip (2–3 % on a soft tyre climbing a grade against κ·μ's 0.3 %): the wheels
+    /// step while a_x does not, which read as a deceleration tilted e by up to 1 m/s²
+    /// (cobblestone, uphill). While c moves, e is held at its value from before the change
+    /// (the wheels do not correct it) and v's variance gets `pedal_slip`·v for the step.
+    pub pedal_step: f64,
+    pub pedal_window_s: f64,
+    pub pedal_slip: f64,
 }
 
 impl Default for CarConfig {
@@ -171,6 +180,9 @@ impl Default for CarConfig {
             release_s: 0.3,
             e_while_braking: true,
             inertia_from_wheels: true,
+            pedal_step: 0.15,
+            pedal_window_s: 0.1,
+            pedal_slip: 0.02,
         }
     }
 }
@@ -271,7 +283,10 @@ pub struct CarFilter {
     e_onset: (f64, f64),
     /// The offset c after each accelerometer block while not braking (time, c), the last
     /// `lift_off_window_s`: a lift-off before the brake onset shows as a drop in it.
-    c_hist: std::collections::VecDeque<(f64, f64)>,
+    /// With e and its variance after each block, for the pedal-change hold.
+    c_hist: std::collections::VecDeque<(f64, f64, f64, f64)>,
+    /// Until this time e is held (a pedal change: `pedal_step`).
+    e_hold_until: f64,
     /// A lift-off was seen (with a brake force signal) and no block has disagreed since: c
     /// walks at `q_c_coast`.
     coasting: bool,
@@ -330,6 +345,7 @@ impl CarFilter {
             e_onset: (0.0, 0.0),
             c_hist: std::collections::VecDeque::new(),
             coasting: false,
+            e_hold_until: f64::NEG_INFINITY,
             u_prev: None,
         };
         f.reset_state(0.0);
@@ -519,6 +535,10 @@ impl CarFilter {
         if !mass {
             k[W] = 0.0;
         }
+        if self.t < self.e_hold_until && !self.standstill {
+            // A pedal change: the wheels' slip steps, e is held.
+            k[E] = 0.0;
+        }
         let x = self.x + k * nu;
         // Joseph form (valid with the gated gain).
         let ikh = Mat4::identity() - k * hr.transpose();
@@ -660,10 +680,11 @@ impl CarFilter {
         // Past the tyre's peak (deep slip in this braking event, with a_x, and a wheel at
         // half the car's speed or less: the wheels are locking): every wheel slips by an
         // unknown amount, so they only bound v from below (a wheel faster than v̂ says v̂ is
-        // too low) and v is dead-reckoned from a_x. On entering it, the wheels that were
-        // sliding into the lock have pulled v down with their slip beyond κ·μ: v is reset
-        // to the speed dead-reckoned from a_x since the brake onset, which no wheel pulled,
-        // the difference added to its variance.
+        // too low) and v is dead-reckoned from a_x. On entering it v is reset to the speed
+        // dead-reckoned from a_x since the brake onset, which no wheel pulled, the difference
+        // added to its variance: the wheels sliding into the lock have moved v with their
+        // slip beyond κ·μ, mostly up (κ and e absorb the curve's bend: 0.2–0.6 m/s high on
+        // wet and cobblestone), sometimes down.
         let past_peak = self.lock_latched
             && self.ax_mode()
             && self.braking()
@@ -674,7 +695,6 @@ impl CarFilter {
         if past_peak
             && !self.past_peak
             && let Some(vd) = self.v_dr
-            && vd > self.x[V]
         {
             let d = vd - self.x[V];
             self.x[V] = vd;
@@ -866,15 +886,45 @@ impl CarFilter {
             } else if !self.coasting && self.evidence.brake_samples > 0 && self.lifted_off(b.t1) {
                 self.coasting = true;
             }
-            self.c_hist.push_back((b.t1, self.x[C]));
+            self.hold_e_on_pedal_change(b.t1);
+            self.c_hist
+                .push_back((b.t1, self.x[C], self.x[E], self.p[(E, E)]));
             while self
                 .c_hist
                 .front()
-                .is_some_and(|&(t, _)| b.t1 - t > self.cfg.lift_off_window_s)
+                .is_some_and(|&(t, ..)| b.t1 - t > self.cfg.lift_off_window_s)
             {
                 self.c_hist.pop_front();
             }
         }
+    }
+
+    /// A pedal change (`pedal_step`): on its first block e goes back to its value from
+    /// before it (the oldest block within the window), its cross-covariances dropped, v's
+    /// variance widened for the wheels' slip step; e is then held while c moves.
+    fn hold_e_on_pedal_change(&mut self, t: f64) {
+        if self.cfg.pedal_step <= 0.0 || !self.ax_mode() {
+            return;
+        }
+        let c = self.x[C];
+        let w = self.cfg.pedal_window_s;
+        let within = || self.c_hist.iter().filter(|h| t - h.0 <= w + 1e-9);
+        if !within().any(|h| (h.1 - c).abs() > self.cfg.pedal_step) {
+            return;
+        }
+        if t >= self.e_hold_until
+            && let Some(&(_, _, e, pee)) = within().next()
+        {
+            let pee = self.p[(E, E)].max(pee);
+            for k in 0..N {
+                self.p[(E, k)] = 0.0;
+                self.p[(k, E)] = 0.0;
+            }
+            self.x[E] = e;
+            self.p[(E, E)] = pee;
+            self.p[(V, V)] += (self.cfg.pedal_slip * self.x[V]).powi(2);
+        }
+        self.e_hold_until = t + w;
     }
 
     /// Whether the driver lifted off the accelerator before this brake onset at `t`: the
@@ -885,9 +935,9 @@ impl CarFilter {
         self.c_hist
             .iter()
             .rev()
-            .filter(|&&(tc, _)| t - tc <= self.cfg.lift_off_window_s)
-            .find(|&&(_, ch)| ch >= c + self.cfg.lift_off_drop)
-            .is_some_and(|&(tc, _)| t - tc >= self.cfg.lift_off_settle_s)
+            .filter(|&&(tc, ..)| t - tc <= self.cfg.lift_off_window_s)
+            .find(|&&(_, ch, ..)| ch >= c + self.cfg.lift_off_drop)
+            .is_some_and(|&(tc, ..)| t - tc >= self.cfg.lift_off_settle_s)
     }
 
     /// Bias compensation of the regression (errors in variables): the regressor −F̄ carries
