@@ -81,11 +81,13 @@ fn main() {
     // simulator reports an instant's truth after its measurements).
     let mut rows = Vec::new();
     let mut n = 0usize;
+    let mut last = None;
     QuarterPlant::new(&vehicle)
         .simulate(
             &spec,
             &mut |m| {
                 if let Some(e) = f.step(m) {
+                    last = Some(e);
                     n += 1;
                     if !n.is_multiple_of(every) {
                         return;
@@ -139,4 +141,7 @@ fn main() {
         );
     }
     println!("# summary {:?}", f.summary().mass);
+    if let Some(e) = last {
+        println!("# reported {:?} {:?}", e.surface, e.p_surface);
+    }
 }

@@ -145,3 +145,34 @@ fn a_mass_that_jumps_between_hypotheses_is_not_reported_converged() {
         "{silent} of {over} runs wrong with health ok"
     );
 }
+
+#[test]
+fn a_jump_during_the_outliers_of_a_lock_is_not_reported_converged() {
+    use canekf::surface::CoefficientSet;
+    // Runs 4 and 27 of the same protocol (lock, no a_x, Magic Formula dry): the class passes
+    // from dry (≈ 343 ± 1 kg) to cobblestone (≈ 1000 ± 20 kg) in the samples where the wheel
+    // goes past the peak, whose NIS is 7–660, i.e. inside the 0.5 s after an outlier in which
+    // the jump rule is off (a stuck sensor's outliers move the mass too, and it recovers).
+    // They ended 190 % off with health "ok", 18 of the 50 runs like them. A jump across that
+    // quiet period, to another class, in a stop whose wheel locked, now flags the stop.
+    let vehicle = Vehicle::default();
+    let mut rng = canekf::sim::rng::Rng::new(1);
+    let sensors = SimConfig::default_sensors();
+    let specs: Vec<_> = (0..28)
+        .map(|_| draw_bank(&mut rng, Surface::DryAsphalt, &vehicle, &sensors))
+        .collect();
+    for index in [4, 27] {
+        let mut spec = specs[index].clone();
+        spec.braking = Braking::Lock;
+        spec.coefficients = CoefficientSet::MagicFormula;
+        let r = run_one(&spec, &vehicle).expect("valid run");
+        let last = r.rows.last().expect("rows");
+        let z = (last.est.mass - spec.mass_true).abs() / last.est.mass_sd;
+        eprintln!(
+            "FIGURE lock MF dry no a_x, run {index}: mass {:.1} ± {:.1} (truth {:.1}), healthy {}",
+            last.est.mass, last.est.mass_sd, spec.mass_true, last.est.healthy
+        );
+        assert!(z > 3.0, "run {index} is no longer wrong: rewrite this test");
+        assert!(!last.est.healthy, "run {index}: {z:.1}σ off with health ok");
+    }
+}

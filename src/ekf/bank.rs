@@ -355,6 +355,15 @@ pub struct Bank<const N: usize, Q> {
     /// bank's own replacements of the mass (the force balance, the stable branch).
     jumped: bool,
     recent_mass: std::collections::VecDeque<(f64, f64)>,
+    /// The most probable class and the reported mass ± σ when a quiet period after an
+    /// outlier began (braking): a mass that comes out of it > [`JUMP_SIGMA`] of that σ away,
+    /// with another most probable class, in a stop whose wheel has locked, has passed
+    /// between hypotheses while the wheel went past the peak into the lock (on a road no
+    /// class describes, without a_x); a stuck or saturated sensor also moves class and mass
+    /// but does not lock the wheel, and recovers (`tests/faults.rs`).
+    quiet_from: Option<(usize, f64, f64)>,
+    /// The most probable class after the last wheel-speed sample.
+    quiet_map: usize,
     /// Time of the last wheel-speed sample beyond the most probable class's NIS gate.
     outlier_t: f64,
     stale: bool,
@@ -597,6 +606,8 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             flipped: false,
             jumped: false,
             recent_mass: std::collections::VecDeque::with_capacity(JUMP_WINDOW + 1),
+            quiet_from: None,
+            quiet_map: 0,
             outlier_t: f64::NEG_INFINITY,
             stale: false,
             smoothing: false,
@@ -1009,6 +1020,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         let eig_floor = self.cfg.core.eig_floor;
         // A replacement, not a jump (`jumped`).
         self.recent_mass.clear();
+        self.quiet_from = None;
         self.break_all();
         for mb in self.members.iter_mut() {
             let (mut y, mut c) = Q::to_physical(&mb.ekf.x, &mb.ekf.p);
@@ -1722,9 +1734,29 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         }
         if implausible {
             self.recent_mass.clear();
+            self.quiet_from = None;
         }
         let mut healthy = self.tally.monitor.consistent() && !implausible && !self.flipped;
         let mut est = self.estimate(t, nis, healthy);
+        let quiet = t - self.outlier_t <= JUMP_QUIET_S;
+        if self.braking() && !self.standstill && quiet && self.quiet_from.is_none() {
+            self.quiet_from = self
+                .recent_mass
+                .back()
+                .map(|&(m, sd)| (self.quiet_map, m, sd));
+        }
+        // (The quiet period's note is taken whether or not it shows a jump.)
+        if !quiet
+            && let Some((k, m, sd)) = self.quiet_from.take()
+            && self.braking()
+            && !self.standstill
+            && k != self.map
+            && self.locked_in_event
+            && (est.mass - m).abs() > JUMP_SIGMA * sd
+        {
+            self.jumped = true;
+        }
+        self.quiet_map = self.map;
         if self.braking() && !self.standstill && t - self.outlier_t > JUMP_QUIET_S {
             if self
                 .recent_mass
@@ -1984,6 +2016,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
                 self.flipped = false;
                 self.jumped = false;
                 self.recent_mass.clear();
+                self.quiet_from = None;
                 self.ident_class = None;
                 self.ident_count = [0; K];
                 self.locked_in_event = false;
