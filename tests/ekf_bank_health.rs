@@ -176,3 +176,48 @@ fn a_jump_during_the_outliers_of_a_lock_is_not_reported_converged() {
         assert!(!last.est.healthy, "run {index}: {z:.1}σ off with health ok");
     }
 }
+
+#[test]
+fn without_ax_an_unidentified_curve_widens_the_mass_band() {
+    // Without a_x the mass follows from the tyre curve. In a ramp to lock on a road 30 % of
+    // the way from dry to wet (`canekf validate --braking lock --sensors wheel-speeds,brake
+    // --between wet-asphalt:0.3 --surface dry-asphalt`) the dry curve fits at scale ≈ 0.9
+    // and ends 3–4 % heavy at σ ≈ 0.4 %: 47 of 50 runs beyond 3σ with health "ok". No class
+    // is identified there, so the reported σ now has a curve-shape term (2 % of the mass).
+    let vehicle = Vehicle::default();
+    let mut rng = canekf::sim::rng::Rng::new(1);
+    let sensors = SimConfig::default_sensors();
+    let mut covered = 0;
+    let n = 10;
+    for index in 0..n {
+        let mut spec = draw_bank(&mut rng, Surface::DryAsphalt, &vehicle, &sensors);
+        spec.braking = Braking::Lock;
+        spec.toward = Some((Surface::WetAsphalt, 0.3));
+        let r = run_one(&spec, &vehicle).expect("valid run");
+        let last = r.rows.last().expect("rows").est;
+        let err = (last.mass - spec.mass_true).abs();
+        eprintln!(
+            "FIGURE lock dry →wet 0.3, no a_x, run {index}: mass {:.1} ± {:.1} (truth {:.1})",
+            last.mass, last.mass_sd, spec.mass_true
+        );
+        assert!(last.surface.is_none());
+        assert!(
+            last.mass_sd >= 0.02 * last.mass,
+            "run {index}: σ {}",
+            last.mass_sd
+        );
+        covered += (err <= 3.0 * last.mass_sd) as usize;
+    }
+    assert!(covered >= 9, "3σ covers {covered} of {n}");
+    // Where the data identify the class (Table 1 dry, slip control) the term is not added.
+    let mut rng = canekf::sim::rng::Rng::new(1);
+    let spec = draw_bank(&mut rng, Surface::DryAsphalt, &vehicle, &sensors);
+    let r = run_one(&spec, &vehicle).expect("valid run");
+    let last = r.rows.last().expect("rows").est;
+    assert_eq!(last.surface, Some(Surface::DryAsphalt));
+    assert!(
+        last.mass_sd < 0.01 * last.mass,
+        "slip control, class identified: σ {:.2} kg",
+        last.mass_sd
+    );
+}

@@ -212,6 +212,12 @@ pub struct BankConfig {
     /// The class's friction scale must lie within 1 ± this: a class that needs a scale far
     /// from its table curve to explain the data is a road between the classes, not it.
     pub ident_scale_tol: f64,
+    /// Without a_x and with no class identified, the reported mass σ includes this fraction
+    /// of the mass (in quadrature): the mass then follows from a tyre curve the data have not
+    /// identified, and a road between the classes or another tyre biases it by 0.2–6 % with
+    /// σ's of 0.05–1 % (`BankFilter::curve_sd`, docs/ESTIMATOR.md "Health"). Not in the
+    /// NEES state (`reported`): the filter's own consistency.
+    pub mass_curve_sd: f64,
     pub core: CoreConfig,
 }
 
@@ -295,6 +301,7 @@ impl Default for BankConfig {
             ident_window_s: 0.2,
             ident_over_mu: 1.5,
             ident_scale_tol: 0.15,
+            mass_curve_sd: 0.02,
             core: CoreConfig::default(),
         }
     }
@@ -657,6 +664,16 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         }
         let slope = (nf * stw - st * sw) / den;
         Some(-self.r * slope / G)
+    }
+
+    /// The curve-shape term of the reported mass σ (kg): `mass_curve_sd` of the mass without
+    /// a_x while no class is identified, else 0.
+    fn curve_sd(&self, surface: Option<Surface>, mass: f64) -> f64 {
+        if self.seen_accel || surface.is_some() {
+            0.0
+        } else {
+            self.cfg.mass_curve_sd * mass.abs()
+        }
     }
 
     /// The most probable class (internal, whether identified or not).
@@ -1776,6 +1793,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             healthy = false;
             est.healthy = false;
         }
+        est.mass_sd = est.mass_sd.hypot(self.curve_sd(est.surface, est.mass));
         self.tally.count(healthy);
         let est = sanitize(est, self.tally.last.as_ref());
         self.track_event(&est);
@@ -1991,7 +2009,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
                         v_sd: sd(1),
                         slip_sd: sd(2),
                         mu_sd: sd(3),
-                        mass_sd: sd(4),
+                        mass_sd: sd(4).hypot(self.curve_sd(f.surface, mean[4])),
                         ..*f
                     },
                     Some(f),
@@ -2135,8 +2153,13 @@ impl<const N: usize, Q: ClassModel<N>> Estimator for Bank<N, Q> {
             None => (self.m0, self.m0_sd),
         };
         let (surface, p_surface) = self.reported_class();
-        // The σ without the brake-calibration consider term: what the data did.
-        let sd_data = (mass_sd.powi(2) - (mass * self.cfg.brake_gain_sd).powi(2))
+        // The σ without the brake-calibration and curve-shape terms: what the data did.
+        let curve = self
+            .tally
+            .last
+            .as_ref()
+            .map_or(0.0, |l| self.curve_sd(l.surface, l.mass));
+        let sd_data = (mass_sd.powi(2) - (mass * self.cfg.brake_gain_sd).powi(2) - curve.powi(2))
             .max(0.0)
             .sqrt();
         let (mass_observable, mass_reason) = if self.tally.last.is_some() {
