@@ -372,6 +372,8 @@ pub struct GapMonitor {
     /// Times at which flagged stretches start and end (`end` NaN while one is open), for
     /// rows produced later (smoothing) and for the summary's events.
     spans: Vec<(f64, f64)>,
+    /// Rows this monitor flagged in each span (the filter had called them healthy).
+    span_rows: Vec<usize>,
     /// Gap episodes (gaps of several signals at once, or while the filter re-converges from
     /// one, count once).
     pub gaps: u64,
@@ -433,6 +435,7 @@ impl GapMonitor {
                 self.gaps += 1;
                 self.episode = Some((self.last_v_sd, 0, true));
                 self.spans.push((t, f64::NAN));
+                self.span_rows.push(0);
             }
         }
     }
@@ -491,6 +494,9 @@ impl GapMonitor {
         if e.healthy {
             e.healthy = false;
             self.flagged_rows += 1;
+            if let Some(n) = self.span_rows.last_mut() {
+                *n += 1;
+            }
         }
     }
 
@@ -518,12 +524,11 @@ impl GapMonitor {
                 (s.unhealthy_fraction + self.flagged_rows as f64 / n as f64).min(1.0);
         }
         for ev in &mut s.events {
-            if self
-                .spans
-                .iter()
-                .any(|&(a, b)| a <= ev.end && (b.is_nan() || b > ev.start))
-            {
-                ev.healthy = false;
+            for (&(a, b), &n) in self.spans.iter().zip(&self.span_rows) {
+                if a <= ev.end && (b.is_nan() || b > ev.start) {
+                    ev.healthy = false;
+                    ev.flagged = (ev.flagged + n).min(ev.rows);
+                }
             }
         }
         if let Some(e) = last {

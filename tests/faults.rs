@@ -205,6 +205,44 @@ fn gaps_are_flagged_until_the_filter_reconverges() {
             // count leaves out rows the filter flagged itself, as the paper filter does here).
             assert_eq!(gaps, 1, "{spec} {f:?}");
             assert!(flagged < 100, "{spec} {f:?}: {flagged} rows");
+            // The braking event across the gap is not converged, and says how much of it: the
+            // share of its rows the track flags. (The car filter, given this quarter log's
+            // single brake channel, sees no braking event.)
+            let across =
+                s["events"].as_array().unwrap().iter().find(|e| {
+                    e["start"].as_f64().unwrap() <= 2.5 && e["end"].as_f64().unwrap() >= 2.5
+                });
+            if let Some(ev) = across {
+                assert_eq!(ev["health"], "not-converged", "{spec} {f:?}");
+                let (a, b) = (ev["start"].as_f64().unwrap(), ev["end"].as_f64().unwrap());
+                let in_ev: Vec<&str> = health
+                    .lines()
+                    .skip(1)
+                    .filter(|l| {
+                        let t = l.split(',').next().unwrap().parse::<f64>().unwrap();
+                        t >= a - 1e-9 && t <= b + 1e-9
+                    })
+                    .collect();
+                let bad = in_ev
+                    .iter()
+                    .filter(|l| l.ends_with("not-converged"))
+                    .count();
+                let frac = ev["unhealthy_fraction"].as_f64().unwrap();
+                let want = bad as f64 / in_ev.len() as f64;
+                eprintln!(
+                    "{spec} {f:?}: event {a:.2}–{b:.2} s, {frac:.3} of its rows flagged ({bad} of {})",
+                    in_ev.len()
+                );
+                assert!(
+                    frac > 0.0 && (frac - want).abs() <= 0.01,
+                    "{spec} {f:?}: {frac} against the track's {want}"
+                );
+            } else {
+                assert!(
+                    f.contains(&"car"),
+                    "{spec} {f:?}: no event across the gap: {s}"
+                );
+            }
             // The prediction across the gap is honest: the speed error within 3σ (+ the
             // filter's no-fault error), and small.
             let mut worst: f64 = 0.0;

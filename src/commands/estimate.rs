@@ -547,6 +547,7 @@ fn event_json(e: &BrakeEvent) -> serde_json::Value {
         "mass": e.mass,
         "mass_sd": e.mass_sd,
         "health": if e.healthy { "ok" } else { "not-converged" },
+        "unhealthy_fraction": e.flagged_fraction(),
     })
 }
 
@@ -644,7 +645,14 @@ fn print_summary(a: &Args, log: &str, s: &Stats, f: &Summary, last: Option<&crat
                 e.max_mu,
                 e.mass,
                 e.mass_sd,
-                if e.healthy { "" } else { " not converged" }
+                if e.healthy {
+                    String::new()
+                } else {
+                    format!(
+                        " not converged ({:.0} % of its rows flagged)",
+                        100.0 * e.flagged_fraction()
+                    )
+                }
             );
         }
     }

@@ -1048,6 +1048,7 @@ impl CarFilter {
             o.ev.mass = e.mass;
             o.ev.mass_sd = e.mass_sd;
             o.ev.healthy &= e.healthy;
+            o.ev.count_row(e.healthy);
             if t - o.last_braking > 0.3 || self.standstill {
                 let o = self.open.take().unwrap_or_else(|| unreachable!());
                 self.events.push(o.ev);
@@ -1066,6 +1067,8 @@ impl CarFilter {
                     mass: e.mass,
                     mass_sd: e.mass_sd,
                     healthy: e.healthy,
+                    rows: 1,
+                    flagged: usize::from(!e.healthy),
                 },
                 last_braking: t,
             });

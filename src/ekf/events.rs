@@ -75,6 +75,26 @@ pub struct BrakeEvent {
     pub mass: f64,
     pub mass_sd: f64,
     pub healthy: bool,
+    /// Track rows in the event, and how many of them were flagged unhealthy.
+    pub rows: usize,
+    pub flagged: usize,
+}
+
+impl BrakeEvent {
+    /// The share of the event's track rows flagged unhealthy (0 for an event without rows).
+    pub fn flagged_fraction(&self) -> f64 {
+        if self.rows == 0 {
+            0.0
+        } else {
+            (self.flagged.min(self.rows)) as f64 / self.rows as f64
+        }
+    }
+
+    /// Count one track row of the event.
+    pub fn count_row(&mut self, healthy: bool) {
+        self.rows += 1;
+        self.flagged += usize::from(!healthy);
+    }
 }
 
 /// An empty event (zeros, the first road class): the template from which the batch summary
@@ -93,6 +113,8 @@ impl Default for BrakeEvent {
             mass: 0.0,
             mass_sd: 0.0,
             healthy: true,
+            rows: 0,
+            flagged: 0,
         }
     }
 }
@@ -108,6 +130,9 @@ pub struct OpenEvent {
     pub peak_mu: f64,
     /// Largest utilised friction so far.
     pub max_mu: f64,
+    /// Rows so far and how many were flagged unhealthy.
+    pub rows: usize,
+    pub flagged: usize,
 }
 
 impl OpenEvent {
@@ -129,6 +154,8 @@ impl OpenEvent {
             mass: end.mass,
             mass_sd: end.mass_sd,
             healthy: end.healthy,
+            rows: self.rows,
+            flagged: self.flagged,
         }
     }
 }
@@ -177,10 +204,14 @@ impl EventTracker {
                     last_brake: e.t,
                     peak_mu: peak,
                     max_mu: e.mu,
+                    rows: 1,
+                    flagged: usize::from(!e.healthy),
                 });
                 EventEdge::Started
             }
             Some(ev) => {
+                ev.rows += 1;
+                ev.flagged += usize::from(!e.healthy);
                 if braking {
                     ev.last_brake = e.t;
                     ev.peak_mu = peak;
