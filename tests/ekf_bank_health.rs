@@ -221,3 +221,36 @@ fn without_ax_an_unidentified_curve_widens_the_mass_band() {
         last.mass_sd
     );
 }
+
+#[test]
+fn with_ax_an_unidentified_curve_widens_the_mass_band_a_little() {
+    // With a_x the bank's mass still leans on the class curves: slip control on cobblestone
+    // moved 30 % of the way to dry (no class claimed) ends ≈ 0.3 % off at σ ≈ 0.05 %, and 17
+    // of the 50 runs of `canekf validate --between dry-asphalt:0.3 --surface
+    // wet-asphalt,cobblestone --sensors wheel-speeds,brake,accel` ended beyond 3σ with health
+    // "ok". With no class identified the σ now has 0.3 % of the mass.
+    let vehicle = Vehicle::default();
+    let mut rng = canekf::sim::rng::Rng::new(1);
+    let sensors = with_ax();
+    let (n, mut covered) = (8, 0);
+    for index in 0..n {
+        let mut spec = draw_bank(&mut rng, Surface::Cobblestone, &vehicle, &sensors);
+        spec.toward = Some((Surface::DryAsphalt, 0.3));
+        let r = run_one(&spec, &vehicle).expect("valid run");
+        let last = r.rows.last().expect("rows").est;
+        let err = (last.mass - spec.mass_true).abs();
+        eprintln!(
+            "FIGURE slip control cobblestone →dry 0.3 + a_x, run {index}: mass {:.2} ± {:.2} (truth {:.1}), class {:?}",
+            last.mass, last.mass_sd, spec.mass_true, last.surface
+        );
+        if last.surface.is_none() {
+            assert!(
+                last.mass_sd >= 0.003 * last.mass,
+                "run {index}: σ {}",
+                last.mass_sd
+            );
+        }
+        covered += (err <= 3.0 * last.mass_sd) as usize;
+    }
+    assert!(covered == n, "3σ covers {covered} of {n}");
+}

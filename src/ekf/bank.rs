@@ -218,6 +218,9 @@ pub struct BankConfig {
     /// σ's of 0.05–1 % (`BankFilter::curve_sd`, docs/ESTIMATOR.md "Health"). Not in the
     /// NEES state (`reported`): the filter's own consistency.
     pub mass_curve_sd: f64,
+    /// The same with a_x (the force balance is curve-free, but the bank's mass still leans on
+    /// the class curves: 0.1–0.3 % off at σ ≈ 0.05 % on the roads between the classes).
+    pub mass_curve_sd_ax: f64,
     pub core: CoreConfig,
 }
 
@@ -302,6 +305,7 @@ impl Default for BankConfig {
             ident_over_mu: 1.5,
             ident_scale_tol: 0.15,
             mass_curve_sd: 0.02,
+            mass_curve_sd_ax: 0.003,
             core: CoreConfig::default(),
         }
     }
@@ -666,11 +670,14 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         Some(-self.r * slope / G)
     }
 
-    /// The curve-shape term of the reported mass σ (kg): `mass_curve_sd` of the mass without
-    /// a_x while no class is identified, else 0.
+    /// The curve-shape term of the reported mass σ (kg) while no class is identified:
+    /// `mass_curve_sd` of the mass without a_x, `mass_curve_sd_ax` with it; 0 once a class
+    /// is identified.
     fn curve_sd(&self, surface: Option<Surface>, mass: f64) -> f64 {
-        if self.seen_accel || surface.is_some() {
+        if surface.is_some() {
             0.0
+        } else if self.seen_accel {
+            self.cfg.mass_curve_sd_ax * mass.abs()
         } else {
             self.cfg.mass_curve_sd * mass.abs()
         }
