@@ -105,34 +105,63 @@ fn runs_that_ended_confident_and_wrong_are_covered_or_flagged() {
     }
 }
 
+/// The first `n` runs of the seed-1 protocol on `surface` with `sensors`, each changed by
+/// `change`.
+fn protocol(
+    surface: Surface,
+    sensors: &[SensorSpec],
+    n: usize,
+    change: impl Fn(&mut RunSpec),
+) -> Vec<RunSpec> {
+    let vehicle = Vehicle::default();
+    let mut rng = canekf::sim::rng::Rng::new(1);
+    (0..n)
+        .map(|_| {
+            let mut spec = draw_bank(&mut rng, surface, &vehicle, sensors);
+            change(&mut spec);
+            spec
+        })
+        .collect()
+}
+
+/// The last estimate of a run.
+fn end(spec: &RunSpec) -> canekf::ekf::Estimate {
+    let r = run_one(spec, &Vehicle::default()).expect("valid run");
+    r.rows.last().expect("rows").est
+}
+
+/// A ramp to lock on the Magic Formula dry road (no Table 1 class).
+fn lock_magic_formula(spec: &mut RunSpec) {
+    spec.braking = Braking::Lock;
+    spec.coefficients = canekf::surface::CoefficientSet::MagicFormula;
+}
+
 #[test]
 fn a_mass_that_jumps_between_hypotheses_is_not_reported_converged() {
-    use canekf::surface::CoefficientSet;
     // A ramp to lock without a_x on the Magic Formula dry road (no Table 1 class): past the
     // peak the class probability passes in a sample or two from dry (≈ 345 ± 2 kg, truth
     // 350) to cobblestone (≈ 1000 kg), the wheel locks and the NIS is small again. Before the
     // jump rule every one of the 50 runs of `canekf validate --runs 50 --seed 1 --braking
     // lock --coefficients magic-formula --surface dry-asphalt` ended 300 % off, beyond 3σ,
     // with health "ok" (docs/ESTIMATOR.md, "Health").
-    let vehicle = Vehicle::default();
-    let mut rng = canekf::sim::rng::Rng::new(1);
-    let sensors = SimConfig::default_sensors();
+    let specs = protocol(
+        Surface::DryAsphalt,
+        &SimConfig::default_sensors(),
+        4,
+        lock_magic_formula,
+    );
     let (mut over, mut silent) = (0, 0);
-    for index in 0..4 {
-        let mut spec = draw_bank(&mut rng, Surface::DryAsphalt, &vehicle, &sensors);
-        spec.braking = Braking::Lock;
-        spec.coefficients = CoefficientSet::MagicFormula;
-        let r = run_one(&spec, &vehicle).expect("valid run");
-        let last = r.rows.last().expect("rows");
-        let z = (last.est.mass - spec.mass_true).abs() / last.est.mass_sd;
+    for (index, spec) in specs.iter().enumerate() {
+        let last = end(spec);
+        let z = (last.mass - spec.mass_true).abs() / last.mass_sd;
         eprintln!(
             "run {index}: mass {:.1} ± {:.1} (truth {:.1}), healthy {}",
-            last.est.mass, last.est.mass_sd, spec.mass_true, last.est.healthy
+            last.mass, last.mass_sd, spec.mass_true, last.healthy
         );
-        assert!(last.est.mass.is_finite(), "run {index}");
+        assert!(last.mass.is_finite(), "run {index}");
         if z > 3.0 {
             over += 1;
-            silent += last.est.healthy as usize;
+            silent += last.healthy as usize;
         }
     }
     // Still wrong (the data without a_x cannot tell), but not confident.
@@ -148,32 +177,28 @@ fn a_mass_that_jumps_between_hypotheses_is_not_reported_converged() {
 
 #[test]
 fn a_jump_during_the_outliers_of_a_lock_is_not_reported_converged() {
-    use canekf::surface::CoefficientSet;
     // Runs 4 and 27 of the same protocol (lock, no a_x, Magic Formula dry): the class passes
     // from dry (≈ 343 ± 1 kg) to cobblestone (≈ 1000 ± 20 kg) in the samples where the wheel
     // goes past the peak, whose NIS is 7–660, i.e. inside the 0.5 s after an outlier in which
     // the jump rule is off (a stuck sensor's outliers move the mass too, and it recovers).
     // They ended 190 % off with health "ok", 18 of the 50 runs like them. A jump across that
     // quiet period, to another class, in a stop whose wheel locked, now flags the stop.
-    let vehicle = Vehicle::default();
-    let mut rng = canekf::sim::rng::Rng::new(1);
-    let sensors = SimConfig::default_sensors();
-    let specs: Vec<_> = (0..28)
-        .map(|_| draw_bank(&mut rng, Surface::DryAsphalt, &vehicle, &sensors))
-        .collect();
+    let specs = protocol(
+        Surface::DryAsphalt,
+        &SimConfig::default_sensors(),
+        28,
+        lock_magic_formula,
+    );
     for index in [4, 27] {
-        let mut spec = specs[index].clone();
-        spec.braking = Braking::Lock;
-        spec.coefficients = CoefficientSet::MagicFormula;
-        let r = run_one(&spec, &vehicle).expect("valid run");
-        let last = r.rows.last().expect("rows");
-        let z = (last.est.mass - spec.mass_true).abs() / last.est.mass_sd;
+        let spec = &specs[index];
+        let last = end(spec);
+        let z = (last.mass - spec.mass_true).abs() / last.mass_sd;
         eprintln!(
             "FIGURE lock MF dry no a_x, run {index}: mass {:.1} ± {:.1} (truth {:.1}), healthy {}",
-            last.est.mass, last.est.mass_sd, spec.mass_true, last.est.healthy
+            last.mass, last.mass_sd, spec.mass_true, last.healthy
         );
         assert!(z > 3.0, "run {index} is no longer wrong: rewrite this test");
-        assert!(!last.est.healthy, "run {index}: {z:.1}σ off with health ok");
+        assert!(!last.healthy, "run {index}: {z:.1}σ off with health ok");
     }
 }
 
@@ -184,17 +209,15 @@ fn without_ax_an_unidentified_curve_widens_the_mass_band() {
     // --between wet-asphalt:0.3 --surface dry-asphalt`) the dry curve fits at scale ≈ 0.9
     // and ends 3–4 % heavy at σ ≈ 0.4 %: 47 of 50 runs beyond 3σ with health "ok". No class
     // is identified there, so the reported σ now has a curve-shape term (2 % of the mass).
-    let vehicle = Vehicle::default();
-    let mut rng = canekf::sim::rng::Rng::new(1);
     let sensors = SimConfig::default_sensors();
-    let mut covered = 0;
     let n = 10;
-    for index in 0..n {
-        let mut spec = draw_bank(&mut rng, Surface::DryAsphalt, &vehicle, &sensors);
+    let specs = protocol(Surface::DryAsphalt, &sensors, n, |spec| {
         spec.braking = Braking::Lock;
         spec.toward = Some((Surface::WetAsphalt, 0.3));
-        let r = run_one(&spec, &vehicle).expect("valid run");
-        let last = r.rows.last().expect("rows").est;
+    });
+    let mut covered = 0;
+    for (index, spec) in specs.iter().enumerate() {
+        let last = end(spec);
         let err = (last.mass - spec.mass_true).abs();
         eprintln!(
             "FIGURE lock dry →wet 0.3, no a_x, run {index}: mass {:.1} ± {:.1} (truth {:.1})",
@@ -210,10 +233,7 @@ fn without_ax_an_unidentified_curve_widens_the_mass_band() {
     }
     assert!(covered >= 9, "3σ covers {covered} of {n}");
     // Where the data identify the class (Table 1 dry, slip control) the term is not added.
-    let mut rng = canekf::sim::rng::Rng::new(1);
-    let spec = draw_bank(&mut rng, Surface::DryAsphalt, &vehicle, &sensors);
-    let r = run_one(&spec, &vehicle).expect("valid run");
-    let last = r.rows.last().expect("rows").est;
+    let last = end(&protocol(Surface::DryAsphalt, &sensors, 1, |_| {})[0]);
     assert_eq!(last.surface, Some(Surface::DryAsphalt));
     assert!(
         last.mass_sd < 0.01 * last.mass,
@@ -229,15 +249,13 @@ fn with_ax_an_unidentified_curve_widens_the_mass_band_a_little() {
     // of the 50 runs of `canekf validate --between dry-asphalt:0.3 --surface
     // wet-asphalt,cobblestone --sensors wheel-speeds,brake,accel` ended beyond 3σ with health
     // "ok". With no class identified the σ now has 0.3 % of the mass.
-    let vehicle = Vehicle::default();
-    let mut rng = canekf::sim::rng::Rng::new(1);
-    let sensors = with_ax();
-    let (n, mut covered) = (8, 0);
-    for index in 0..n {
-        let mut spec = draw_bank(&mut rng, Surface::Cobblestone, &vehicle, &sensors);
+    let n = 8;
+    let specs = protocol(Surface::Cobblestone, &with_ax(), n, |spec| {
         spec.toward = Some((Surface::DryAsphalt, 0.3));
-        let r = run_one(&spec, &vehicle).expect("valid run");
-        let last = r.rows.last().expect("rows").est;
+    });
+    let mut covered = 0;
+    for (index, spec) in specs.iter().enumerate() {
+        let last = end(spec);
         let err = (last.mass - spec.mass_true).abs();
         eprintln!(
             "FIGURE slip control cobblestone →dry 0.3 + a_x, run {index}: mass {:.2} ± {:.2} (truth {:.1}), class {:?}",

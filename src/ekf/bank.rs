@@ -670,6 +670,13 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         Some(-self.r * slope / G)
     }
 
+    /// The bank moved the mass itself (a replacement, the stable branch) or a stop starts:
+    /// what the jump rules compare against is gone.
+    fn forget_mass_history(&mut self) {
+        self.recent_mass.clear();
+        self.quiet_from = None;
+    }
+
     /// The curve-shape term of the reported mass σ (kg) while no class is identified:
     /// `mass_curve_sd` of the mass without a_x, `mass_curve_sd_ax` with it; 0 once a class
     /// is identified.
@@ -1043,8 +1050,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
         let r_w = self.cfg.omega_sd.powi(2);
         let eig_floor = self.cfg.core.eig_floor;
         // A replacement, not a jump (`jumped`).
-        self.recent_mass.clear();
-        self.quiet_from = None;
+        self.forget_mass_history();
         self.break_all();
         for mb in self.members.iter_mut() {
             let (mut y, mut c) = Q::to_physical(&mb.ekf.x, &mb.ekf.p);
@@ -1757,8 +1763,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
             self.flipped = true;
         }
         if implausible {
-            self.recent_mass.clear();
-            self.quiet_from = None;
+            self.forget_mass_history();
         }
         let mut healthy = self.tally.monitor.consistent() && !implausible && !self.flipped;
         let mut est = self.estimate(t, nis, healthy);
@@ -2040,8 +2045,7 @@ impl<const N: usize, Q: ClassModel<N>> Bank<N, Q> {
                 self.resync();
                 self.flipped = false;
                 self.jumped = false;
-                self.recent_mass.clear();
-                self.quiet_from = None;
+                self.forget_mass_history();
                 self.ident_class = None;
                 self.ident_count = [0; K];
                 self.locked_in_event = false;
